@@ -1,0 +1,138 @@
+"""Opening vibeact datasets: a stock ``LeRobotDataset`` plus the fingertip audio and our metadata."""
+
+from __future__ import annotations
+
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from vibeact import schema
+from vibeact.audio.storage import AudioReader
+from vibeact.data.meta import VibeactMeta
+from vibeact.errors import VibeactDataError
+
+
+class VibeactDataset:
+    """A vibeact dataset: frames through LeRobot, audio windows through :class:`AudioReader`.
+
+    Parameters
+    ----------
+    lerobot
+        The opened ``LeRobotDataset``.
+    audio_cache_dir
+        Decoded-audio cache for training (see :class:`AudioReader`); ``None`` reads by seeking.
+    """
+
+    def __init__(self, lerobot, *, audio_cache_dir: str | Path | None = None) -> None:
+        self.lerobot = lerobot
+        self.root = Path(lerobot.root)
+        self.meta = VibeactMeta.load(self.root)
+        audio = self.meta.audio
+        self.audio = AudioReader(
+            self.root,
+            self.meta.audio_episodes,
+            sample_rate=int(audio.get("sample_rate", schema.AUDIO_SAMPLE_RATE)),
+            channels=int(audio.get("channels", schema.NUM_MICROPHONES)),
+            cache_dir=audio_cache_dir,
+        )
+        if len(self.meta.audio_episodes) != lerobot.meta.total_episodes:
+            raise VibeactDataError(
+                "audio episodes do not match the dataset's", file=self.root / schema.VIBEACT_META_PATH,
+                field="audio_episodes", expected=str(lerobot.meta.total_episodes),
+                found=str(len(self.meta.audio_episodes)),
+            )
+
+    # -- facts --
+
+    @property
+    def repo_id(self) -> str:
+        return self.lerobot.repo_id
+
+    @property
+    def fps(self) -> int:
+        return int(self.lerobot.meta.fps)
+
+    @property
+    def features(self) -> dict[str, dict]:
+        return self.lerobot.meta.features
+
+    @property
+    def num_episodes(self) -> int:
+        return int(self.lerobot.meta.total_episodes)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.lerobot.meta.total_frames)
+
+    @property
+    def objects(self) -> tuple[str, ...]:
+        return schema.objects_of(self.features)
+
+    @property
+    def has_labels(self) -> bool:
+        return all(k in self.features for k in schema.LABEL_KEYS)
+
+    @cached_property
+    def episode_bounds(self) -> np.ndarray:
+        """``(episodes, 2)`` global frame index range ``[from, to)`` of every episode."""
+        eps = self.lerobot.meta.episodes
+        return np.stack([np.asarray(eps["dataset_from_index"]), np.asarray(eps["dataset_to_index"])], axis=1)
+
+    def episode_tasks(self) -> list[str]:
+        """The task text of every episode."""
+        eps = self.lerobot.meta.episodes
+        return [list(t)[0] for t in eps["tasks"]]
+
+    def columns(self, keys: list[str] | tuple[str, ...], episodes: list[int] | None = None) -> dict:
+        """Frame columns as numpy arrays ``(frames, dim)`` (all episodes, or the given ones in order)."""
+        hf = self.lerobot.hf_dataset.with_format("numpy")
+        if episodes is None:
+            rows = None
+        else:
+            rows = np.concatenate([np.arange(*self.episode_bounds[e]) for e in episodes]) if episodes else []
+        out = {}
+        for key in keys:
+            if key not in hf.column_names:
+                raise VibeactDataError("no such column", file=self.root, field=key,
+                                       expected=f"one of {hf.column_names}")
+            col = hf[key] if rows is None else hf[key][np.asarray(rows, dtype=np.int64)]
+            out[key] = np.asarray(col)
+        return out
+
+    def episode_columns(self, episode: int) -> dict[str, np.ndarray]:
+        """Every parquet feature of one episode (LeRobot's own index columns excluded)."""
+        keys = [k for k in self.features if k not in (schema.TIMESTAMP_KEY, schema.FRAME_INDEX_KEY,
+                                                      schema.EPISODE_INDEX_KEY, schema.INDEX_KEY,
+                                                      "task_index")]
+        cols = self.columns(keys, [episode])
+        return {k: v.reshape(len(v), -1) for k, v in cols.items()}
+
+    def audio_window(self, episode: int, timestamp: float, duration: float = schema.AUDIO_WINDOW_S):
+        """See :meth:`AudioReader.window`."""
+        return self.audio.window(episode, timestamp, duration)
+
+    def __repr__(self) -> str:
+        return (f"VibeactDataset(repo_id={self.repo_id!r}, root='{self.root}', episodes={self.num_episodes}, "
+                f"frames={self.num_frames}, content_version={self.meta.content_version})")
+
+
+def open_dataset(
+    repo_id: str,
+    root: str | Path | None = None,
+    revision: str | None = None,
+    *,
+    audio_cache_dir: str | Path | None = None,
+) -> VibeactDataset:
+    """Open a vibeact dataset from ``root`` or the Hub.
+
+    ``revision`` is handed to LeRobot: a content version is loaded by its tag, e.g.
+    ``revision=content_tag("1.2")`` → ``"vibeact-1.2"`` (see :func:`vibeact.data.hub.content_tag`).
+    """
+    from vibeact.data._lerobot import VIDEO_BACKEND, LeRobotDataset
+
+    if root is not None and not (Path(root) / "meta" / "info.json").exists() and revision is None:
+        raise VibeactDataError("no dataset here", file=root, field="meta/info.json",
+                               expected="a dataset root (give --root of an existing dataset)")
+    lerobot = LeRobotDataset(repo_id, root=root, revision=revision, video_backend=VIDEO_BACKEND)
+    return VibeactDataset(lerobot, audio_cache_dir=audio_cache_dir)

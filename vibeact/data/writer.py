@@ -1,0 +1,151 @@
+"""Writing a whole vibeact dataset at once, atomically.
+
+Every operation that makes a dataset (ingest, labelling, split, merge, delete) hands its episodes to
+``write_dataset``: the dataset is built under a temporary sibling folder and renamed into place when it is
+complete, so a failure never leaves a half-written root and never touches an existing one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from vibeact import schema
+from vibeact.audio.storage import AudioEpisode, audio_file_path
+from vibeact.data.meta import VibeactMeta
+from vibeact.errors import VibeactDataError
+
+
+@dataclass
+class EpisodeData:
+    """One episode to write: its frame columns and where its audio is."""
+
+    task: str
+    columns: dict[str, np.ndarray]  # every feature of the dataset but LeRobot's own, (frames, dim)
+    audio_file: Path  # an existing FLAC file; it is linked or copied into the dataset
+    from_timestamp: float
+    to_timestamp: float
+    clock_scale: float = 1.0
+    source: str = ""  # names the episode's origin in error messages
+
+    @property
+    def length(self) -> int:
+        return len(next(iter(self.columns.values())))
+
+
+_LEROBOT_OWN = (schema.TIMESTAMP_KEY, schema.FRAME_INDEX_KEY, schema.EPISODE_INDEX_KEY, schema.INDEX_KEY,
+                "task_index")
+
+
+def _place_audio(src: Path, dst: Path) -> None:
+    """Hard-link when possible: audio files are never modified in place, only replaced."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copyfile(src, dst)
+
+
+@contextlib.contextmanager
+def _no_image_embedding(features: dict[str, dict]):
+    """Skip LeRobot's per-row image embedding while writing a dataset that has no image features.
+
+    ``embed_images`` maps every row through ``embed_table_storage`` (about 5 s per 3,000 frames here), which
+    only changes Image/Video columns; without them it returns the table unchanged.
+    """
+    from lerobot.datasets import dataset_writer
+
+    if any(ft["dtype"] in ("image", "video") for ft in features.values()):
+        yield
+        return
+    original = dataset_writer.embed_images
+    dataset_writer.embed_images = lambda dataset: dataset
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = original
+
+
+def temporary_sibling(root: Path, purpose: str) -> Path:
+    return root.with_name(f".{root.name}.{purpose}-{os.getpid()}")
+
+
+def write_dataset(
+    root: str | Path,
+    repo_id: str,
+    features: dict[str, dict],
+    episodes: Iterable[EpisodeData],
+    meta: VibeactMeta,
+    *,
+    fps: int = schema.DATASET_FPS,
+    total: int | None = None,
+    desc: str = "writing episodes",
+) -> Path:
+    """Write ``episodes`` as a new dataset at ``root`` (which must not exist) and return ``root``.
+
+    ``meta`` gives the history and sessions; its audio episode list is filled here.
+    """
+    root = Path(root)
+    if root.exists():
+        raise FileExistsError(f"{root}: dataset root already exists; choose a new root or remove it")
+    root.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temporary_sibling(root, "writing")
+    shutil.rmtree(tmp, ignore_errors=True)
+    own = {k: v for k, v in features.items() if k not in _LEROBOT_OWN}
+    try:
+        with _no_image_embedding(own):
+            meta.audio_episodes = _write_episodes(tmp, repo_id, own, episodes, fps, total, desc)
+        meta.save(tmp)
+        os.rename(tmp, root)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return root
+
+
+def _write_episodes(
+    tmp: Path, repo_id: str, own: dict[str, dict], episodes: Iterable[EpisodeData], fps: int,
+    total: int | None, desc: str,
+) -> list[AudioEpisode]:
+    from vibeact.data._lerobot import LeRobotDataset
+
+    ds = LeRobotDataset.create(
+        repo_id=repo_id, fps=fps, features=own, root=tmp, robot_type=schema.ROBOT_TYPE, use_videos=False
+    )
+    placed: dict[Path, str] = {}
+    audio_episodes = []
+    for i, ep in enumerate(tqdm(episodes, total=total, desc=desc, unit="episode", leave=False)):
+        n = ep.length
+        buf: dict = {"size": n, "task": [ep.task] * n, schema.EPISODE_INDEX_KEY: i}
+        for key, ft in own.items():
+            if key not in ep.columns:
+                raise VibeactDataError("column missing", file=ep.source or None, episode=i, field=key)
+            col = np.asarray(ep.columns[key], dtype=ft["dtype"])
+            if col.shape != (n, *ft["shape"]):
+                raise VibeactDataError("wrong shape", file=ep.source or None, episode=i, field=key,
+                                       expected=str((n, *ft["shape"])), found=str(col.shape))
+            buf[key] = col
+        buf[schema.FRAME_INDEX_KEY] = np.arange(n, dtype=np.int64)
+        buf[schema.TIMESTAMP_KEY] = (np.arange(n) / fps).astype(np.float32)
+        buf[schema.INDEX_KEY] = np.zeros(n, dtype=np.int64)  # LeRobot assigns the global index
+        buf["task_index"] = np.zeros(n, dtype=np.int64)
+        ds.save_episode(episode_data=buf)
+
+        src = Path(ep.audio_file).resolve()
+        if src not in placed:
+            placed[src] = audio_file_path(len(placed))
+            _place_audio(src, tmp / placed[src])
+        audio_episodes.append(
+            AudioEpisode(i, placed[src], float(ep.from_timestamp), float(ep.to_timestamp), float(ep.clock_scale))
+        )
+    ds.finalize()
+    if not audio_episodes:
+        raise VibeactDataError("no episodes to write", file=tmp, field="episodes", expected=">= 1")
+    return audio_episodes
