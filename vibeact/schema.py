@@ -69,6 +69,8 @@ NUM_MICROPHONES: Final = len(MICROPHONES)
 #: The fingertip audio stream. Named like the upstream LeRobot audio work (``observation.audio.<name>``)
 #: so a native LeRobot audio feature can take it over; it is kept outside parquet.
 AUDIO_KEY: Final = "observation.audio.fingertips"
+#: Pad mask of an audio window in a training sample (LeRobot's ``_is_pad`` convention: True = padding).
+AUDIO_PAD_KEY: Final = AUDIO_KEY + "_is_pad"
 AUDIO_CODEC: Final = "flac"
 #: FLAC subtypes we store losslessly (soundfile names). Recordings keep their bit depth.
 AUDIO_SUBTYPES: Final = {"PCM_16": 16, "PCM_24": 24}

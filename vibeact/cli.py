@@ -1,0 +1,143 @@
+"""The ``vibeact`` command line: thin wrappers over library functions."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from vibeact.errors import VibeactDataError
+
+
+def _episodes(text: str) -> list[int]:
+    """``0,2,5-7`` → [0, 2, 5, 6, 7]."""
+    out: list[int] = []
+    for part in filter(None, text.split(",")):
+        a, _, b = part.partition("-")
+        out.extend(range(int(a), int(b) + 1) if b else [int(a)])
+    return out
+
+
+def _dataset_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--repo-id", required=True)
+    p.add_argument("--root", type=Path, default=None)
+    p.add_argument("--revision", default=None)
+
+
+def _open(args):
+    from vibeact.data.dataset import open_dataset
+
+    return open_dataset(args.repo_id, args.root, args.revision)
+
+
+def cmd_ingest(args) -> None:
+    from vibeact.data.ingest import ingest
+
+    r = ingest(args.raw, args.repo_id, args.root, fps=args.fps, max_clock_offset_s=args.max_clock_offset)
+    print(f"{r.root}: {r.sessions} sessions ({r.resumed_sessions} resumed), {r.episodes} episodes, "
+          f"{r.frames} frames, {r.audio_seconds:.1f} s audio, {r.wall_seconds:.1f} s "
+          f"({r.realtime_factor:.0f}x real time), {len(r.warnings)} warnings")
+
+
+def cmd_info(args) -> None:
+    from vibeact.data.info import describe
+
+    print(describe(_open(args), max_episodes=args.max_episodes))
+
+
+def cmd_push(args) -> None:
+    from vibeact.data.hub import push_dataset
+
+    plan = push_dataset(args.root, args.repo_id, private=args.private, branch=args.branch)
+    print(f"pushed {len(plan.operations)} files to {plan.repo_id} at {plan.commit_oid}, tags {', '.join(plan.tags)}")
+
+
+def cmd_split(args) -> None:
+    from vibeact.data.tools import split_dataset
+
+    splits = {name: _episodes(eps) for name, _, eps in (s.partition("=") for s in args.split)}
+    for name, root in split_dataset(_open(args), splits, args.out).items():
+        print(f"{name}: {root}")
+
+
+def cmd_delete(args) -> None:
+    from vibeact.data.tools import delete_episodes
+
+    print(delete_episodes(_open(args), _episodes(args.episodes), args.out, args.out_repo_id))
+
+
+def cmd_merge(args) -> None:
+    from vibeact.data.dataset import open_dataset
+    from vibeact.data.tools import merge_datasets
+
+    sources = [open_dataset(rid, root) for rid, _, root in (s.partition("@") for s in args.sources)]
+    print(merge_datasets(sources, args.out, args.out_repo_id))
+
+
+def cmd_demo(args) -> None:
+    from vibeact.demo import run_demo
+
+    run_demo(args.out)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vibeact", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("ingest", help="raw teleop sessions -> one LeRobot dataset with audio")
+    p.add_argument("raw", nargs="+", type=Path, help="session folders, or folders of session folders")
+    p.add_argument("--repo-id", required=True)
+    p.add_argument("--root", type=Path, required=True)
+    p.add_argument("--fps", type=int, default=100)
+    p.add_argument("--max-clock-offset", type=float, default=1.0, help="largest audio clock offset [s]")
+    p.set_defaults(func=cmd_ingest)
+
+    p = sub.add_parser("info", help="episodes, duration, features, audio, versions, history")
+    _dataset_args(p)
+    p.add_argument("--max-episodes", type=int, default=20)
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("push", help="upload to the Hub, tag v3.0 and the content version")
+    p.add_argument("--repo-id", required=True)
+    p.add_argument("--root", type=Path, required=True)
+    p.add_argument("--private", action="store_true", default=None)
+    p.add_argument("--branch", default=None)
+    p.set_defaults(func=cmd_push)
+
+    p = sub.add_parser("split", help="split by episodes into new datasets under --out")
+    _dataset_args(p)
+    p.add_argument("--split", action="append", required=True, metavar="NAME=EPISODES", help="e.g. train=0-7")
+    p.add_argument("--out", type=Path, required=True)
+    p.set_defaults(func=cmd_split)
+
+    p = sub.add_parser("delete", help="write a copy without some episodes")
+    _dataset_args(p)
+    p.add_argument("--episodes", required=True, help="e.g. 0,3,5-7")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--out-repo-id", default=None)
+    p.set_defaults(func=cmd_delete)
+
+    p = sub.add_parser("merge", help="concatenate datasets into a new one")
+    p.add_argument("sources", nargs="+", metavar="REPO_ID@ROOT")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--out-repo-id", required=True)
+    p.set_defaults(func=cmd_merge)
+
+    p = sub.add_parser("demo", help="generate, ingest and describe a small dataset")
+    p.add_argument("--out", type=Path, default=Path("outputs/demo"))
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except (VibeactDataError, FileExistsError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
