@@ -97,7 +97,7 @@ def test_ema_decay_is_the_same_per_second_at_both_rates():
 
 
 def test_smoother_rejects_outliers_and_spikes():
-    v = np.full((60, 4), 0.01)
+    v = np.full((90, 4), 0.01)
     v[20, 0] = 0.5  # beyond the cap: invalid, filled with the recent median
     v[30, 1] = 0.04  # a valid single-step spike: the 5-step median removes it
     v[40:, 2] = 0.03  # a step: the IIR follows it

@@ -9,7 +9,8 @@ episode records where its first frame falls on the audio clock.
 Each session is checked and staged on its own (``.<root>.ingest/session-NNNN``, moved into place when
 complete); the dataset is assembled from the staged sessions under a temporary root and renamed into
 place. A failed or interrupted ingest leaves no dataset root behind, and running the same command again
-resumes with the first session that was not staged.
+resumes: a staged session is reused when its source folder and files (names, sizes, modification times)
+are unchanged, and staged again otherwise, so fixing one bad session re-stages only that one.
 """
 
 from __future__ import annotations
@@ -78,7 +79,19 @@ def find_sessions(paths: Sequence[str | Path]) -> list[Path]:
 
 
 def _fingerprint(session_dir: Path) -> list:
+    """Names, sizes and modification times of a session's files: a staged copy is reused only while it matches."""
     return sorted([f.name, f.stat().st_size, f.stat().st_mtime_ns] for f in session_dir.iterdir() if f.is_file())
+
+
+def _reusable_stage(dst: Path, session_dir: Path) -> dict | None:
+    """The staged info of ``dst`` if it was staged from ``session_dir`` as it is now, else ``None``."""
+    try:
+        info = json.loads((dst / STAGED_INFO).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if info.get("source") != str(session_dir.resolve()) or info.get("fingerprint") != _fingerprint(session_dir):
+        return None
+    return info
 
 
 def _episode_columns(session: Session, fps: int) -> list[dict[str, np.ndarray]]:
@@ -127,6 +140,7 @@ def _check_audio_span(session: Session, stored: StoredAudio, fps: int) -> None:
 
 def _stage_session(session_dir: Path, dst: Path, fps: int, max_clock_offset_s: float) -> dict:
     """Check one session and write its frames and audio under ``dst`` (atomically)."""
+    fingerprint = _fingerprint(session_dir)  # taken before reading: a file changed meanwhile re-stages next time
     session = load_session(session_dir, max_clock_offset_s=max_clock_offset_s)
     tmp = dst.with_name(dst.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -140,6 +154,7 @@ def _stage_session(session_dir: Path, dst: Path, fps: int, max_clock_offset_s: f
         staged = {
             "session_id": session.session_id,
             "source": str(session_dir.resolve()),
+            "fingerprint": fingerprint,
             "objects": [o.name for o in session.objects],
             "truth": session.truth is not None,
             "calibration_id": session.info.get("calibration_id"),
@@ -198,19 +213,23 @@ def ingest(
     if root.exists():
         raise FileExistsError(f"{root}: dataset root already exists; choose a new root or remove it")
     sessions = find_sessions(paths)
+    if not sessions:
+        raise IngestError("no sessions to ingest", file=root, field="sessions", expected=">= 1 session folder")
     staging = root.with_name(f".{root.name}.ingest")
-    plan = {
-        "repo_id": repo_id,
-        "fps": fps,
-        "max_clock_offset_s": max_clock_offset_s,
-        "sessions": [[str(s.resolve()), _fingerprint(s)] for s in sessions],
-    }
+    # The settings every staged session depends on; the sessions themselves are checked one by one below.
+    plan = {"repo_id": repo_id, "fps": fps, "max_clock_offset_s": max_clock_offset_s}
     plan_file = staging / "plan.json"
-    if plan_file.exists() and json.loads(plan_file.read_text()) != plan:
-        raise IngestError(
-            "an interrupted ingest with other inputs or settings is staged here", file=staging,
-            field="plan.json", expected="the same sessions and options to resume, or remove the folder",
-        )
+    if plan_file.exists():
+        try:
+            previous = json.loads(plan_file.read_text())
+        except json.JSONDecodeError:
+            previous = {}
+        if {k: previous.get(k) for k in plan} != plan:
+            raise IngestError(
+                "an interrupted ingest with other settings is staged here", file=plan_file, field="plan.json",
+                expected=f"the same settings {plan} to resume, or remove the folder",
+                found=str({k: previous.get(k) for k in plan}),
+            )
     staging.mkdir(parents=True, exist_ok=True)
     atomic_write_json(plan_file, plan)
 
@@ -219,19 +238,20 @@ def ingest(
     bar = tqdm(sessions, desc="ingesting sessions", unit="session", disable=not progress)
     for i, session_dir in enumerate(bar):
         dst = staging / f"session-{i:04d}"
-        if (dst / STAGED_INFO).exists():
-            staged.append(json.loads((dst / STAGED_INFO).read_text()))
+        info = _reusable_stage(dst, session_dir)
+        if info is not None:
             report.resumed_sessions += 1
-            continue
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            info = _stage_session(session_dir, dst, fps, max_clock_offset_s)
+        else:
+            shutil.rmtree(dst, ignore_errors=True)  # staged from other inputs, or from files changed since
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                info = _stage_session(session_dir, dst, fps, max_clock_offset_s)
+            report.warnings.extend(str(w.message) for w in caught)
         clipped = info["audio"]["clipped_fraction"]
         if clipped > 0:
             msg = f"{session_dir}: {clipped:.4%} of audio samples are clipped (at full scale)"
             warnings.warn(msg, stacklevel=2)
             report.warnings.append(msg)
-        report.warnings.extend(str(w.message) for w in caught)
         staged.append(info)
 
     objects = staged[0]["objects"]
