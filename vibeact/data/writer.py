@@ -87,6 +87,7 @@ def write_dataset(
     fps: int = schema.DATASET_FPS,
     total: int | None = None,
     desc: str = "writing episodes",
+    progress: bool = True,
 ) -> Path:
     """Write ``episodes`` as a new dataset at ``root`` (which must not exist) and return ``root``.
 
@@ -101,7 +102,7 @@ def write_dataset(
     own = {k: v for k, v in features.items() if k not in _LEROBOT_OWN}
     try:
         with _no_image_embedding(own):
-            meta.audio_episodes = _write_episodes(tmp, repo_id, own, episodes, fps, total, desc)
+            meta.audio_episodes = _write_episodes(tmp, repo_id, own, episodes, fps, total, desc, progress)
         meta.save(tmp)
         os.rename(tmp, root)
     except BaseException:
@@ -112,7 +113,7 @@ def write_dataset(
 
 def _write_episodes(
     tmp: Path, repo_id: str, own: dict[str, dict], episodes: Iterable[EpisodeData], fps: int,
-    total: int | None, desc: str,
+    total: int | None, desc: str, progress: bool,
 ) -> list[AudioEpisode]:
     from vibeact.data._lerobot import LeRobotDataset
 
@@ -121,7 +122,7 @@ def _write_episodes(
     )
     placed: dict[Path, str] = {}
     audio_episodes = []
-    for i, ep in enumerate(tqdm(episodes, total=total, desc=desc, unit="episode", leave=False)):
+    for i, ep in enumerate(tqdm(episodes, total=total, desc=desc, unit="episode", leave=False, disable=not progress)):
         n = ep.length
         buf: dict = {"size": n, "task": [ep.task] * n, schema.EPISODE_INDEX_KEY: i}
         for key, ft in own.items():
