@@ -293,7 +293,7 @@ def ingest(
     )
     features = schema.dataset_features(objects, truth=has_truth)
     write_dataset(root, repo_id, features, _staged_episodes(staging, staged), meta, fps=fps,
-                  total=episode_index, desc="assembling dataset")
+                  total=episode_index, desc="assembling dataset", progress=progress)
     shutil.rmtree(staging, ignore_errors=True)
 
     report.episodes = episode_index

@@ -8,6 +8,7 @@ without decoding the audio; every failure names the file, the episode and the fi
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,18 +76,24 @@ class Session:
         return robot_time * self.clock_scale + self.audio_offset_s
 
 
-def _get(info: dict, path: str, file: Path, kind: type | tuple[type, ...], default=...):
+def _get(info: dict, path: str, file: Path, kind: type | tuple[type, ...], default=..., *,
+         episode: int | None = None, prefix: str = ""):
+    """``info[path]`` (dotted) of type ``kind``; errors name the field as ``prefix + path``."""
     node = info
     for part in path.split("."):
         if not isinstance(node, dict) or part not in node:
             if default is not ...:
                 return default
-            raise IngestError("missing field", file=file, field=path, expected=_kind_name(kind))
+            raise IngestError("missing field", file=file, episode=episode, field=prefix + path,
+                              expected=_kind_name(kind))
         node = node[part]
     kinds = kind if isinstance(kind, tuple) else (kind,)
     if not isinstance(node, kinds) or (isinstance(node, bool) and bool not in kinds):
-        raise IngestError("wrong type", file=file, field=path, expected=_kind_name(kind),
-                          found=type(node).__name__)
+        raise IngestError("wrong type", file=file, episode=episode, field=prefix + path,
+                          expected=_kind_name(kind), found=type(node).__name__)
+    if isinstance(node, float) and not math.isfinite(node):  # Python's json reads and writes NaN/Infinity
+        raise IngestError("not a finite number", file=file, episode=episode, field=prefix + path,
+                          expected="a finite number", found=repr(node))
     return node
 
 
@@ -193,20 +200,21 @@ def load_session(path: str | Path, *, max_clock_offset_s: float = DEFAULT_MAX_CL
         field = f"objects[{i}]"
         if not isinstance(obj, dict):
             raise IngestError("wrong type", file=sj, field=field, expected="object")
-        name = _get(obj, "name", sj, str)
+        name = _get(obj, "name", sj, str, prefix=f"{field}.")
         try:
             schema.object_pose_key(name)
         except ValueError as exc:
             raise IngestError(str(exc), file=sj, field=f"{field}.name") from exc
-        tracking = _get(obj, "tracking", sj, str)
+        tracking = _get(obj, "tracking", sj, str, prefix=f"{field}.")
         if tracking == "fixed":
-            pose = np.asarray(_get(obj, "pose", sj, list), dtype=np.float64)
+            pose = np.asarray(_get(obj, "pose", sj, list, prefix=f"{field}."), dtype=np.float64)
             if pose.shape != (7,) or not np.isfinite(pose).all():
                 raise IngestError("bad fixed pose", file=sj, field=f"{field}.pose",
                                   expected="7 finite numbers x y z qw qx qy qz", found=str(obj["pose"]))
             objects.append(TrackedObject(name, tracking, _unit_quat(pose, sj, f"{field}.pose"), None))
         elif tracking == "mocap":
-            log = _timed_table(d / _get(obj, "file", sj, str), {"pose": schema.raw_pose_columns(name)})
+            log = _timed_table(d / _get(obj, "file", sj, str, prefix=f"{field}."),
+                               {"pose": schema.raw_pose_columns(name)})
             objects.append(TrackedObject(name, tracking, None, log))
         else:
             raise IngestError("unknown tracking", file=sj, field=f"{field}.tracking",
@@ -226,9 +234,12 @@ def load_session(path: str | Path, *, max_clock_offset_s: float = DEFAULT_MAX_CL
     if not raw_eps:
         raise IngestError("session has no episodes", file=sj, field="episodes", expected=">= 1 episode")
     for i, ep in enumerate(raw_eps):
-        start = float(_get(ep, "start", sj, (int, float)))
-        end = float(_get(ep, "end", sj, (int, float)))
-        task = _get(ep, "task", sj, str, default=default_task)
+        if not isinstance(ep, dict):
+            raise IngestError("wrong type", file=sj, episode=i, field="episodes", expected="object",
+                              found=type(ep).__name__)
+        start = float(_get(ep, "start", sj, (int, float), episode=i, prefix="episodes."))
+        end = float(_get(ep, "end", sj, (int, float), episode=i, prefix="episodes."))
+        task = _get(ep, "task", sj, str, default=default_task, episode=i, prefix="episodes.")
         if not end - start >= 1.0 / schema.DATASET_FPS:
             raise IngestError("empty episode", file=sj, episode=i, field="episodes.end",
                               expected=f"end >= start + one frame ({start} + 0.01 s)", found=str(end))

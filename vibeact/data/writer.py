@@ -111,6 +111,25 @@ def write_dataset(
     return root
 
 
+def _episode_buffer(ep: EpisodeData, i: int, own: dict[str, dict], fps: int) -> dict:
+    """LeRobot's episode buffer for ``save_episode(episode_data=...)``, checked against the features."""
+    n = ep.length
+    buf: dict = {"size": n, "task": [ep.task] * n, schema.EPISODE_INDEX_KEY: i}
+    for key, ft in own.items():
+        if key not in ep.columns:
+            raise VibeactDataError("column missing", file=ep.source or None, episode=i, field=key)
+        col = np.asarray(ep.columns[key], dtype=ft["dtype"])
+        if col.shape != (n, *ft["shape"]):
+            raise VibeactDataError("wrong shape", file=ep.source or None, episode=i, field=key,
+                                   expected=str((n, *ft["shape"])), found=str(col.shape))
+        buf[key] = col
+    buf[schema.FRAME_INDEX_KEY] = np.arange(n, dtype=np.int64)
+    buf[schema.TIMESTAMP_KEY] = (np.arange(n) / fps).astype(np.float32)
+    buf[schema.INDEX_KEY] = np.zeros(n, dtype=np.int64)  # LeRobot assigns the global index
+    buf["task_index"] = np.zeros(n, dtype=np.int64)
+    return buf
+
+
 def _write_episodes(
     tmp: Path, repo_id: str, own: dict[str, dict], episodes: Iterable[EpisodeData], fps: int,
     total: int | None, desc: str, progress: bool,
@@ -120,32 +139,25 @@ def _write_episodes(
     ds = LeRobotDataset.create(
         repo_id=repo_id, fps=fps, features=own, root=tmp, robot_type=schema.ROBOT_TYPE, use_videos=False
     )
-    placed: dict[Path, str] = {}
-    audio_episodes = []
-    for i, ep in enumerate(tqdm(episodes, total=total, desc=desc, unit="episode", leave=False, disable=not progress)):
-        n = ep.length
-        buf: dict = {"size": n, "task": [ep.task] * n, schema.EPISODE_INDEX_KEY: i}
-        for key, ft in own.items():
-            if key not in ep.columns:
-                raise VibeactDataError("column missing", file=ep.source or None, episode=i, field=key)
-            col = np.asarray(ep.columns[key], dtype=ft["dtype"])
-            if col.shape != (n, *ft["shape"]):
-                raise VibeactDataError("wrong shape", file=ep.source or None, episode=i, field=key,
-                                       expected=str((n, *ft["shape"])), found=str(col.shape))
-            buf[key] = col
-        buf[schema.FRAME_INDEX_KEY] = np.arange(n, dtype=np.int64)
-        buf[schema.TIMESTAMP_KEY] = (np.arange(n) / fps).astype(np.float32)
-        buf[schema.INDEX_KEY] = np.zeros(n, dtype=np.int64)  # LeRobot assigns the global index
-        buf["task_index"] = np.zeros(n, dtype=np.int64)
-        ds.save_episode(episode_data=buf)
+    try:
+        placed: dict[Path, str] = {}
+        audio_episodes = []
+        bar = tqdm(episodes, total=total, desc=desc, unit="episode", leave=False, disable=not progress)
+        for i, ep in enumerate(bar):
+            ds.save_episode(episode_data=_episode_buffer(ep, i, own, fps))
 
-        src = Path(ep.audio_file).resolve()
-        if src not in placed:
-            placed[src] = audio_file_path(len(placed))
-            _place_audio(src, tmp / placed[src])
-        audio_episodes.append(
-            AudioEpisode(i, placed[src], float(ep.from_timestamp), float(ep.to_timestamp), float(ep.clock_scale))
-        )
+            src = Path(ep.audio_file).resolve()
+            if src not in placed:
+                placed[src] = audio_file_path(len(placed))
+                _place_audio(src, tmp / placed[src])
+            audio_episodes.append(AudioEpisode(i, placed[src], float(ep.from_timestamp), float(ep.to_timestamp),
+                                               float(ep.clock_scale)))
+    except BaseException:
+        # LeRobot flushes buffered metadata when the writer is collected; finalize now, before the caller
+        # removes the temporary root, or it would be re-created by that late flush.
+        with contextlib.suppress(Exception):
+            ds.finalize()
+        raise
     ds.finalize()
     if not audio_episodes:
         raise VibeactDataError("no episodes to write", file=tmp, field="episodes", expected=">= 1")
