@@ -30,6 +30,7 @@ import soundfile as sf
 from vibeact import schema
 from vibeact.errors import VibeactDataError
 
+_CACHE_LAYOUT = "channel-major-v1"  # part of the cache key: a layout change never reads an old cache
 _BLOCK_FRAMES = 480_000  # 10 s at 48 kHz: bounds memory while scanning a long session
 
 
@@ -278,7 +279,7 @@ class AudioReader:
     # -- sources --
 
     def _source(self, rel: str):
-        """An open SoundFile, or a memory-mapped (frames, channels) array when caching."""
+        """An open SoundFile, or a memory-mapped channel-major (channels, frames) array when caching."""
         if os.getpid() != self._pid:  # forked worker: never share libsndfile handles across processes
             self._handles, self._pid = {}, os.getpid()
         src = self._handles.get(rel)
@@ -291,33 +292,37 @@ class AudioReader:
         return src
 
     def _decoded(self, path: Path) -> np.ndarray:
+        """Decode a file once into the cache, channel-major so a window is one contiguous run per channel."""
         st = path.stat()
-        tag = hashlib.sha1(f"{path.resolve()}|{st.st_size}|{st.st_mtime_ns}".encode()).hexdigest()[:20]
-        cached = self.cache_dir / f"{tag}.npy"
+        key = f"{_CACHE_LAYOUT}|{path.resolve()}|{st.st_size}|{st.st_mtime_ns}"
+        cached = self.cache_dir / f"{hashlib.sha1(key.encode()).hexdigest()[:20]}.npy"
         if not cached.exists():
             self.cache_dir.mkdir(parents=True, exist_ok=True)
             data = sf.read(str(path), dtype="float32", always_2d=True)[0]
             tmp = cached.with_name(f".{cached.name}.{os.getpid()}.tmp")
             with open(tmp, "wb") as fh:
-                np.save(fh, np.ascontiguousarray(data))
+                np.save(fh, np.ascontiguousarray(data.T))
             os.replace(tmp, cached)
         return np.load(cached, mmap_mode="r")
 
-    def _read_span(self, rel: str, start: int, end: int) -> np.ndarray:
-        """Samples ``[start, end)`` of a file as (frames, channels); parts outside the file are zeros."""
-        out = np.zeros((end - start, self.channels), dtype=np.float32)
+    def _read_into(self, rel: str, start: int, out: np.ndarray) -> None:
+        """Fill ``out`` (channels, n) with samples ``[start, start + n)`` of a file; outside it, zeros."""
+        n = out.shape[1]
         src = self._source(rel)
-        total = src.shape[0] if isinstance(src, np.ndarray) else src.frames
-        a, b = max(start, 0), min(end, total)
+        total = src.shape[1] if isinstance(src, np.ndarray) else src.frames
+        a, b = max(start, 0), min(start + n, total)
+        if a > start:
+            out[:, : min(a - start, n)] = 0.0
+        if b < start + n:
+            out[:, max(b - start, 0):] = 0.0
         if b <= a:
-            return out
+            return
         if isinstance(src, np.ndarray):
-            out[a - start : b - start] = src[a:b]
+            out[:, a - start : b - start] = src[:, a:b]
         else:
             with self._lock:
                 src.seek(a)
-                src.read(b - a, dtype="float32", always_2d=True, out=out[a - start : b - start])
-        return out
+                out[:, a - start : b - start] = src.read(b - a, dtype="float32", always_2d=True).T
 
     # -- public reads --
 
@@ -334,11 +339,14 @@ class AudioReader:
         episode_indices: Sequence[int] | np.ndarray,
         timestamps: Sequence[float] | np.ndarray,
         duration: float = schema.AUDIO_WINDOW_S,
+        *,
+        out: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Many windows at once: ``(B, channels, n)`` float32 and ``(B, n)`` pad masks.
 
-        Windows of the same file whose spans touch or overlap are served by one read, so all the frames
-        of an episode cost one decode of that episode.
+        ``out`` may be a reused ``(B, channels, n)`` float32 buffer. Reading by seeking, windows of the same
+        file whose spans touch or overlap are served by one read, so all the frames of an episode cost one
+        decode of that episode; from the decoded cache every window is copied straight from the map.
         """
         episode_indices = np.asarray(episode_indices, dtype=np.int64).reshape(-1)
         timestamps = np.asarray(timestamps, dtype=np.float64).reshape(-1)
@@ -346,14 +354,25 @@ class AudioReader:
             raise ValueError("episode_indices and timestamps must have the same length")
         n = round(duration * self.sample_rate)
         batch = len(timestamps)
-        audio = np.zeros((batch, self.channels, n), dtype=np.float32)
+        shape = (batch, self.channels, n)
+        if out is None:
+            audio = np.empty(shape, dtype=np.float32)
+        elif out.shape != shape or out.dtype != np.float32:
+            raise ValueError(f"out: expected a float32 array of shape {shape}, got {out.dtype} {out.shape}")
+        else:
+            audio = out
         pad = np.zeros((batch, n), dtype=bool)
         requests = []
         for i, (ep_idx, ts) in enumerate(zip(episode_indices, timestamps, strict=True)):
             start, end, first_valid = self.window_bounds(int(ep_idx), float(ts), duration)
             lead = min(max(first_valid - start, 0), n)
             pad[i, :lead] = True
+            audio[i, :, :lead] = 0.0
             requests.append((self._episode(int(ep_idx)).file, start + lead, end, i, lead))
+        if self.cache_dir is not None:
+            for rel, s, _, i, lead in requests:
+                self._read_into(rel, s, audio[i, :, lead:])
+            return audio, pad
         requests.sort()
         j = 0
         while j < len(requests):
@@ -362,10 +381,10 @@ class AudioReader:
             while k < len(requests) and requests[k][0] == rel and requests[k][1] <= span_end:
                 span_end = max(span_end, requests[k][2])
                 k += 1
-            span = self._read_span(rel, span_start, span_end)
+            span = np.empty((self.channels, max(span_end - span_start, 0)), dtype=np.float32)
+            self._read_into(rel, span_start, span)
             for _, s, e, i, lead in requests[j:k]:
-                if e > s:
-                    audio[i, :, lead:] = span[s - span_start : e - span_start].T
+                audio[i, :, lead:] = span[:, s - span_start : e - span_start]
             j = k
         return audio, pad
 
@@ -374,7 +393,9 @@ class AudioReader:
         ep = self._episode(episode_index)
         a = round(ep.from_timestamp * self.sample_rate)
         b = round(ep.to_timestamp * self.sample_rate)
-        return self._read_span(ep.file, a, b).T.copy()
+        out = np.empty((self.channels, max(b - a, 0)), dtype=np.float32)
+        self._read_into(ep.file, a, out)
+        return out
 
     def close(self) -> None:
         for src in self._handles.values():

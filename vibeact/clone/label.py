@@ -1,0 +1,219 @@
+"""``vibeact label``: fill the label columns of a dataset by replaying it in the clone.
+
+The labelled dataset is a new content version written beside the source (the source, and every earlier
+version, stays as it is). Episodes are independent and replayed in worker processes; each finished episode
+is staged (``.<out>.label/episode-NNNNNN.npz``) so an interrupted run resumes where it stopped. The
+history entry records the clone model's hash, the rig, the replay and tactile parameters and the code
+version, so labels can be traced to what made them.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import copy
+import dataclasses
+import hashlib
+import json
+import multiprocessing
+import shutil
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from vibeact import schema, tactile
+from vibeact.clone.replay import ContactExtractor, ReplayParams, replay_episode
+from vibeact.clone.scene import ObjectPlacement, RigConfig, Scene, build_scene
+from vibeact.data.dataset import VibeactDataset
+from vibeact.data.meta import atomic_write_json, bump_minor
+from vibeact.data.writer import EpisodeData, write_dataset
+from vibeact.errors import VibeactDataError
+
+
+@dataclass
+class LabelReport:
+    """What a labelling run did."""
+
+    root: Path
+    content_version: str
+    episodes: int
+    resumed: int
+    frames: int
+    wall_seconds: float
+    fps: float
+    per_finger: list[dict] = field(default_factory=list)
+
+    @property
+    def realtime_factor(self) -> float:
+        """Seconds of recording labelled per second of wall time."""
+        return self.frames / self.fps / self.wall_seconds if self.wall_seconds else float("inf")
+
+    def table(self) -> str:
+        head = f"{'finger':<8} {'contact %':>9} {'slip %':>7} {'onsets':>6} {'slip p50':>9} {'p90':>7} {'p99':>7}"
+        rows = [head, "-" * len(head)]
+        for r in self.per_finger:
+            rows.append(f"{r['finger']:<8} {100 * r['contact_fraction']:9.1f} {100 * r['slip_fraction']:7.1f} "
+                        f"{r['onsets']:6d} {r['slip_p50_mm_s']:9.1f} {r['slip_p90_mm_s']:7.1f} "
+                        f"{r['slip_p99_mm_s']:7.1f}")
+        rows.append("(slip-speed percentiles in mm/s over slipping frames)")
+        return "\n".join(rows)
+
+
+def scene_for(ds: VibeactDataset, rig: RigConfig) -> Scene:
+    """The clone scene of a dataset: the rig plus one body per tracked object."""
+    return build_scene(rig, [ObjectPlacement(name) for name in ds.objects])
+
+
+def _file_hash(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+# ── worker side ────────────────────────────────────────────────────────────────────────────────────
+
+_WORKER: dict = {}
+
+
+def _init_worker(rig: RigConfig, objects: tuple[str, ...]) -> None:
+    scene = build_scene(rig, [ObjectPlacement(name) for name in objects])
+    _WORKER.update(scene=scene, data=mujoco.MjData(scene.model), extractor=ContactExtractor(scene))
+
+
+def _label_one(episode: int, columns: dict[str, np.ndarray], objects: tuple[str, ...], fps: float,
+               replay: ReplayParams) -> tuple[int, dict[str, np.ndarray]]:
+    poses = {name: columns[schema.object_pose_key(name)] for name in objects}
+    result = replay_episode(_WORKER["scene"], columns[schema.STATE_KEY], columns[schema.VELOCITY_KEY], poses,
+                            fps=fps, params=replay, data=_WORKER["data"], extractor=_WORKER["extractor"])
+    return episode, {**result.as_columns(), "penetration": result.penetration.astype(np.float32)}
+
+
+# ── parent side ────────────────────────────────────────────────────────────────────────────────────
+
+
+def label_columns(raw: dict[str, np.ndarray], fps: float, params: tactile.TactileParams) -> dict[str, np.ndarray]:
+    """All label columns from the raw ones (contact, normal force, slip speed)."""
+    z = tactile.legacy_vector(raw[schema.LABEL_CONTACT_KEY] > 0.5, raw[schema.LABEL_SLIP_SPEED_KEY], fps, params)
+    return {
+        schema.LABEL_CONTACT_KEY: raw[schema.LABEL_CONTACT_KEY],
+        schema.LABEL_NORMAL_FORCE_KEY: raw[schema.LABEL_NORMAL_FORCE_KEY],
+        schema.LABEL_SLIP_SPEED_KEY: raw[schema.LABEL_SLIP_SPEED_KEY],
+        schema.LABEL_ONSET_KEY: z[:, 2::3].astype(np.float32),
+        schema.LABEL_SLIP_KEY: z[:, 0::3].astype(np.float32),
+        schema.LABEL_TACTILE_KEY: z.astype(np.float32),
+    }
+
+
+def _summary(staging: Path, episodes: int) -> list[dict]:
+    contact, slip, speed, onsets = [], [], [], np.zeros(schema.NUM_FINGERS, dtype=int)
+    for e in range(episodes):
+        with np.load(staging / f"episode-{e:06d}.npz") as z:
+            contact.append(z[schema.LABEL_CONTACT_KEY] > 0.5)
+            slip.append(z[schema.LABEL_SLIP_KEY] > 0.5)
+            speed.append(z[schema.LABEL_SLIP_SPEED_KEY])
+            onset = z[schema.LABEL_ONSET_KEY] > 0.5
+            onsets += (onset & ~np.vstack([np.zeros((1, 4), bool), onset[:-1]])).sum(axis=0)
+    c, s, v = np.vstack(contact), np.vstack(slip), np.vstack(speed)
+    rows = []
+    for f, finger in enumerate(schema.FINGERS):
+        sv = v[s[:, f], f] * 1000.0
+        pct = np.percentile(sv, [50, 90, 99]) if len(sv) else np.zeros(3)
+        rows.append({
+            "finger": finger, "contact_fraction": float(c[:, f].mean()), "slip_fraction": float(s[:, f].mean()),
+            "onsets": int(onsets[f]), "slip_p50_mm_s": float(pct[0]), "slip_p90_mm_s": float(pct[1]),
+            "slip_p99_mm_s": float(pct[2]),
+        })
+    return rows
+
+
+def label_dataset(
+    ds: VibeactDataset,
+    out: str | Path | None = None,
+    *,
+    rig: RigConfig | None = None,
+    replay: ReplayParams | None = None,
+    params: tactile.TactileParams | None = None,
+    workers: int = 1,
+    progress: bool = True,
+) -> LabelReport:
+    """Replay every episode of ``ds`` in the clone and write the labelled dataset (a new content version).
+
+    ``out`` defaults to ``<root>_v<new content version>`` beside the source.
+    """
+    t0 = time.perf_counter()
+    rig, replay, params = rig or RigConfig(), replay or ReplayParams(), params or tactile.TactileParams()
+    version = bump_minor(ds.meta.content_version)
+    out = Path(out) if out is not None else ds.root.with_name(f"{ds.root.name}_v{version}")
+    if out.exists():
+        raise FileExistsError(f"{out}: output root already exists; choose another --out")
+    objects = ds.objects
+    scene = scene_for(ds, rig)  # fails early, in this process, on unknown objects or a bad rig
+    provenance = {
+        "source": {"repo_id": ds.repo_id, "root": str(ds.root), "content_version": ds.meta.content_version},
+        "clone_model_sha256": scene.model_hash(),
+        "rig": {"arm_xml": str(rig.arm_xml), "arm_xml_sha256": _file_hash(rig.arm_xml),
+                "hand_xml": str(rig.hand_xml), "hand_xml_sha256": _file_hash(rig.hand_xml)},
+        "replay": dataclasses.asdict(replay),
+        "tactile": dataclasses.asdict(params),
+        "fps": ds.fps,
+    }
+    staging = out.with_name(f".{out.name}.label")
+    plan_file = staging / "plan.json"
+    if plan_file.exists() and json.loads(plan_file.read_text()) != provenance:
+        raise VibeactDataError("an interrupted labelling run with other settings is staged here", file=staging,
+                               field="plan.json", expected="the same dataset and parameters, or remove the folder")
+    staging.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(plan_file, provenance)
+
+    todo = [e for e in range(ds.num_episodes) if not (staging / f"episode-{e:06d}.npz").exists()]
+    resumed = ds.num_episodes - len(todo)
+    keys = [schema.STATE_KEY, schema.VELOCITY_KEY, *(schema.object_pose_key(o) for o in objects)]
+
+    def save(e: int, raw: dict[str, np.ndarray]) -> None:
+        cols = label_columns(raw, ds.fps, params)
+        tmp = staging / f".episode-{e:06d}.tmp.npz"
+        np.savez(tmp, **cols, penetration=raw["penetration"])
+        tmp.rename(staging / f"episode-{e:06d}.npz")
+
+    bar = tqdm(total=len(todo), desc="labelling episodes", unit="episode", disable=not progress)
+    if workers <= 1:
+        _WORKER.update(scene=scene, data=mujoco.MjData(scene.model), extractor=ContactExtractor(scene))
+        for e in todo:
+            save(*_label_one(e, ds.columns(keys, [e]), objects, ds.fps, replay))
+            bar.update()
+    else:
+        ctx = multiprocessing.get_context("spawn")  # no inherited MuJoCo / torch state in the workers
+        with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                    initargs=(rig, objects)) as pool:
+            pending = {pool.submit(_label_one, e, ds.columns(keys, [e]), objects, ds.fps, replay) for e in todo}
+            for fut in cf.as_completed(pending):
+                save(*fut.result())
+                bar.update()
+    bar.close()
+
+    meta = copy.deepcopy(ds.meta)
+    meta.record("label", {**provenance, "episodes": ds.num_episodes})
+    features = {**ds.features, **schema.dataset_features(labels=True)}
+    features = {k: v for k, v in features.items()
+                if k in ds.features or k in schema.LABEL_KEYS}
+
+    def episodes() -> Iterator[EpisodeData]:
+        tasks = ds.episode_tasks()
+        for e in range(ds.num_episodes):
+            cols = ds.episode_columns(e)
+            with np.load(staging / f"episode-{e:06d}.npz") as z:
+                cols.update({k: z[k] for k in schema.LABEL_KEYS})
+            a = ds.audio.episodes[e]
+            yield EpisodeData(task=tasks[e], columns=cols, audio_file=ds.root / a.file,
+                              from_timestamp=a.from_timestamp, to_timestamp=a.to_timestamp,
+                              clock_scale=a.clock_scale, source=f"{ds.root} episode {e}")
+
+    per_finger = _summary(staging, ds.num_episodes)
+    write_dataset(out, ds.repo_id, features, episodes(), meta, fps=ds.fps, total=ds.num_episodes,
+                  desc="writing labelled dataset", progress=progress)
+    shutil.rmtree(staging, ignore_errors=True)
+    return LabelReport(root=out, content_version=meta.content_version, episodes=ds.num_episodes, resumed=resumed,
+                       frames=ds.num_frames, wall_seconds=time.perf_counter() - t0, fps=ds.fps,
+                       per_finger=per_finger)
