@@ -29,6 +29,11 @@ def test_ingest_info_split_delete_merge(tmp_path, capsys):
                  "--out-repo-id", "t/m"]) == 0
     assert open_dataset("t/m", tmp_path / "m").num_episodes == 4
 
+    assert main(["label", "--repo-id", "t/cli", "--root", str(root), "--out", str(tmp_path / "lab")]) == 0
+    out = capsys.readouterr().out
+    assert "content version 1.1" in out and "index" in out
+    assert open_dataset("t/cli", tmp_path / "lab").has_labels
+
     # bad input: a clear message and exit status 2, nothing written
     info = json.loads((raw / "session.json").read_text())
     info["audio"]["channels"] = info["audio"]["channels"][:6]

@@ -74,6 +74,21 @@ def cmd_merge(args) -> None:
     print(merge_datasets(sources, args.out, args.out_repo_id))
 
 
+def cmd_label(args) -> None:
+    from vibeact.clone.label import label_dataset
+    from vibeact.clone.replay import ReplayParams
+    from vibeact.tactile import TactileParams
+
+    assets = {name: Path(path) for name, _, path in (a.partition("=") for a in args.object_asset)}
+    params = TactileParams(slip_threshold=args.slip_threshold, m_max=args.m_max)
+    report = label_dataset(_open(args), args.out, replay=ReplayParams(contacts=args.contacts), params=params,
+                           object_assets=assets, workers=args.workers)
+    print(f"{report.root}: content version {report.content_version}, {report.episodes} episodes "
+          f"({report.resumed} resumed), {report.frames} frames in {report.wall_seconds:.1f} s "
+          f"({report.realtime_factor:.0f}x real time)\n")
+    print(report.table())
+
+
 def cmd_demo(args) -> None:
     from vibeact.demo import run_demo
 
@@ -122,6 +137,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--out-repo-id", required=True)
     p.set_defaults(func=cmd_merge)
+
+    p = sub.add_parser("label", help="replay in the clone and write per-finger contact/slip labels (new version)")
+    _dataset_args(p)
+    p.add_argument("--out", type=Path, default=None, help="new dataset root (default <root>_v<version>)")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--slip-threshold", type=float, default=0.005, help="slip presence threshold [m/s]")
+    p.add_argument("--m-max", type=float, default=0.05, help="slip magnitude clip [m/s]")
+    p.add_argument("--contacts", choices=("fingertips", "all"), default="fingertips",
+                   help="contacts kept in the replay model")
+    p.add_argument("--object-asset", action="append", default=[], metavar="NAME=MJCF",
+                   help="use this MJCF for an object instead of assets/objects/NAME.xml")
+    p.set_defaults(func=cmd_label)
 
     p = sub.add_parser("demo", help="generate, ingest and describe a small dataset")
     p.add_argument("--out", type=Path, default=Path("outputs/demo"))

@@ -1,4 +1,4 @@
-"""``make demo``: generate a small raw session, ingest it, print ``vibeact info``."""
+"""``make demo``: generate small raw sessions, ingest them, label them in the clone, print ``vibeact info``."""
 
 from __future__ import annotations
 
@@ -14,11 +14,14 @@ DEMO_REPO_ID = "local/vibeact_demo"
 
 
 def run_demo(out: str | Path = "outputs/demo", *, sessions: int = 2, seconds: float = 8.0) -> Path:
-    """Write ``sessions`` example recordings under ``out/raw``, ingest them to ``out/dataset``, print info."""
+    """Write ``sessions`` example recordings under ``out/raw``, ingest them to ``out/dataset``, label them
+    to ``out/dataset_labelled`` and print both datasets' info; returns the labelled root."""
+    from vibeact.clone.label import label_dataset
+
     out = Path(out)
-    raw, root = out / "raw", out / "dataset"
-    shutil.rmtree(raw, ignore_errors=True)
-    shutil.rmtree(root, ignore_errors=True)
+    raw, root, labelled = out / "raw", out / "dataset", out / "dataset_labelled"
+    for path in (raw, root, labelled):
+        shutil.rmtree(path, ignore_errors=True)
     for i in range(sessions):
         write_example_session(raw / f"session-{i:03d}", seconds=seconds, episodes=2, seed=i,
                               audio_format="flac" if i % 2 == 0 else "wav")
@@ -30,5 +33,12 @@ def run_demo(out: str | Path = "outputs/demo", *, sessions: int = 2, seconds: fl
 
     stock = LeRobotDataset(DEMO_REPO_ID, root=root, video_backend=VIDEO_BACKEND)
     print(f"stock LeRobotDataset opens it: {stock.num_episodes} episodes, {len(stock)} frames\n")
-    print(describe(open_dataset(DEMO_REPO_ID, root)))
-    return root
+    report = label_dataset(open_dataset(DEMO_REPO_ID, root), labelled)
+    print(f"\nlabelled in the clone: content version {report.content_version}, {report.frames} frames "
+          f"({report.realtime_factor:.0f}x real time)\n")
+    print(report.table() + "\n")
+    stock = LeRobotDataset(DEMO_REPO_ID, root=labelled, video_backend=VIDEO_BACKEND)
+    print(f"stock LeRobotDataset opens the labelled version too: {len(stock)} frames, "
+          f"{sum(k.startswith('label.') for k in stock.features)} label features\n")
+    print(describe(open_dataset(DEMO_REPO_ID, labelled)))
+    return labelled

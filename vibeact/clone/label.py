@@ -26,7 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vibeact import schema, tactile
-from vibeact.clone.replay import ContactExtractor, ReplayParams, replay_episode
+from vibeact.clone.replay import ContactExtractor, ReplayParams, replay_episode, replay_scene
 from vibeact.clone.scene import ObjectPlacement, RigConfig, Scene, build_scene
 from vibeact.data.dataset import VibeactDataset
 from vibeact.data.meta import atomic_write_json, bump_minor
@@ -63,9 +63,14 @@ class LabelReport:
         return "\n".join(rows)
 
 
-def scene_for(ds: VibeactDataset, rig: RigConfig) -> Scene:
-    """The clone scene of a dataset: the rig plus one body per tracked object."""
-    return build_scene(rig, [ObjectPlacement(name) for name in ds.objects])
+def _placements(objects: tuple[str, ...], assets: dict[str, Path]) -> list[ObjectPlacement]:
+    return [ObjectPlacement(name, asset=assets.get(name)) for name in objects]
+
+
+def scene_for(ds: VibeactDataset, rig: RigConfig, assets: dict[str, Path] | None = None) -> Scene:
+    """The clone scene of a dataset: the rig plus one body per tracked object (``assets/objects/<name>.xml``
+    unless ``assets`` names another MJCF file for it)."""
+    return build_scene(rig, _placements(ds.objects, assets or {}))
 
 
 def _file_hash(path: Path) -> str:
@@ -77,8 +82,8 @@ def _file_hash(path: Path) -> str:
 _WORKER: dict = {}
 
 
-def _init_worker(rig: RigConfig, objects: tuple[str, ...]) -> None:
-    scene = build_scene(rig, [ObjectPlacement(name) for name in objects])
+def _init_worker(rig: RigConfig, objects: tuple[str, ...], assets: dict[str, Path], replay: ReplayParams) -> None:
+    scene = replay_scene(build_scene(rig, _placements(objects, assets)), replay)
     _WORKER.update(scene=scene, data=mujoco.MjData(scene.model), extractor=ContactExtractor(scene))
 
 
@@ -135,12 +140,14 @@ def label_dataset(
     rig: RigConfig | None = None,
     replay: ReplayParams | None = None,
     params: tactile.TactileParams | None = None,
+    object_assets: dict[str, Path] | None = None,
     workers: int = 1,
     progress: bool = True,
 ) -> LabelReport:
     """Replay every episode of ``ds`` in the clone and write the labelled dataset (a new content version).
 
-    ``out`` defaults to ``<root>_v<new content version>`` beside the source.
+    ``out`` defaults to ``<root>_v<new content version>`` beside the source. ``object_assets`` maps object
+    names to MJCF files that replace ``assets/objects/<name>.xml``.
     """
     t0 = time.perf_counter()
     rig, replay, params = rig or RigConfig(), replay or ReplayParams(), params or tactile.TactileParams()
@@ -149,12 +156,14 @@ def label_dataset(
     if out.exists():
         raise FileExistsError(f"{out}: output root already exists; choose another --out")
     objects = ds.objects
-    scene = scene_for(ds, rig)  # fails early, in this process, on unknown objects or a bad rig
+    assets = {k: Path(v).resolve() for k, v in (object_assets or {}).items()}
+    scene = scene_for(ds, rig, assets)  # fails early, in this process, on unknown objects or a bad rig
     provenance = {
         "source": {"repo_id": ds.repo_id, "root": str(ds.root), "content_version": ds.meta.content_version},
         "clone_model_sha256": scene.model_hash(),
         "rig": {"arm_xml": str(rig.arm_xml), "arm_xml_sha256": _file_hash(rig.arm_xml),
                 "hand_xml": str(rig.hand_xml), "hand_xml_sha256": _file_hash(rig.hand_xml)},
+        "object_assets": {k: {"path": str(v), "sha256": _file_hash(v)} for k, v in sorted(assets.items())},
         "replay": dataclasses.asdict(replay),
         "tactile": dataclasses.asdict(params),
         "fps": ds.fps,
@@ -179,14 +188,14 @@ def label_dataset(
 
     bar = tqdm(total=len(todo), desc="labelling episodes", unit="episode", disable=not progress)
     if workers <= 1:
-        _WORKER.update(scene=scene, data=mujoco.MjData(scene.model), extractor=ContactExtractor(scene))
+        _init_worker(rig, objects, assets, replay)
         for e in todo:
             save(*_label_one(e, ds.columns(keys, [e]), objects, ds.fps, replay))
             bar.update()
     else:
         ctx = multiprocessing.get_context("spawn")  # no inherited MuJoCo / torch state in the workers
         with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                    initargs=(rig, objects)) as pool:
+                                    initargs=(rig, objects, assets, replay)) as pool:
             pending = {pool.submit(_label_one, e, ds.columns(keys, [e]), objects, ds.fps, replay) for e in todo}
             for fut in cf.as_completed(pending):
                 save(*fut.result())

@@ -21,6 +21,8 @@ is, summed force, largest slip speed.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from dataclasses import dataclass
 
 import mujoco
@@ -32,13 +34,40 @@ from vibeact.clone.scene import Scene
 
 @dataclass(frozen=True)
 class ReplayParams:
-    """How a recording is replayed."""
+    """How a recording is replayed.
+
+    ``contacts="fingertips"`` keeps only the contacts the labels read (fingertip–world, fingertip–fingertip):
+    object–table, object–object and non-tip hand contacts are filtered out of the replay model, and joint
+    frictionloss constraints are disabled (``frictionloss=False``). Contact flags and slip speeds do not
+    change (geometry and ``J v`` do not depend on other constraints); the normal-force proxy becomes local
+    to each tip's own penetration. ``contacts="all"`` replays the full simulation model.
+    """
 
     mode: str = "kinematic"  # the only mode so far: recorded states, no dynamics
+    contacts: str = "fingertips"
+    frictionloss: bool = False
 
     def __post_init__(self) -> None:
         if self.mode != "kinematic":
             raise ValueError(f"replay mode {self.mode!r}: only 'kinematic' is implemented")
+        if self.contacts not in ("fingertips", "all"):
+            raise ValueError(f"replay contacts {self.contacts!r}: expected 'fingertips' or 'all'")
+
+
+def replay_scene(scene: Scene, params: ReplayParams = ReplayParams()) -> Scene:  # noqa: B008
+    """The scene with the replay model ``params`` ask for (a modified copy of the model; the spec is shared)."""
+    model = copy.copy(scene.model)
+    if not params.frictionloss:
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS
+    if params.contacts == "fingertips":
+        tips = np.concatenate([np.asarray(scene.fingertip_geoms[f], dtype=np.int64) for f in schema.FINGERS])
+        contype = np.zeros(model.ngeom, dtype=np.int32)
+        conaffinity = np.ones(model.ngeom, dtype=np.int32)  # the world accepts contacts ...
+        conaffinity[np.asarray(scene.hand_geoms, dtype=np.int64)] = 0  # ... but starts none; the hand takes none
+        contype[tips], conaffinity[tips] = 3, 2  # tips start contacts with the world (1) and other tips (2)
+        model.geom_contype[:] = contype
+        model.geom_conaffinity[:] = conaffinity
+    return dataclasses.replace(scene, model=model)
 
 
 @dataclass
@@ -75,13 +104,18 @@ def object_velocities(poses: np.ndarray, fps: float) -> np.ndarray:
     prv = np.maximum(np.arange(n) - 1, 0)
     dt = (nxt - prv) / fps
     out[:, :3] = (poses[nxt, :3] - poses[prv, :3]) / dt[:, None]
-    w = np.zeros(3)
-    for t in range(n):
-        qa, qb = poses[nxt[t], 3:], poses[prv[t], 3:]
-        if np.array_equal(qa, qb):
-            continue
-        mujoco.mju_subQuat(w, qa / np.linalg.norm(qa), qb / np.linalg.norm(qb))  # qa = qb * exp(w), body frame
-        out[t, 3:] = w / dt[t]
+    qa = poses[nxt, 3:] / np.linalg.norm(poses[nxt, 3:], axis=1, keepdims=True)
+    qb = poses[prv, 3:] / np.linalg.norm(poses[prv, 3:], axis=1, keepdims=True)
+    # rotation from qb to qa in qb's frame: r = conj(qb) * qa; its rotation vector over dt (= mju_subQuat)
+    w0, v0 = qb[:, :1], -qb[:, 1:]
+    w1, v1 = qa[:, :1], qa[:, 1:]
+    rw = w0 * w1 - np.sum(v0 * v1, axis=1, keepdims=True)
+    rv = w0 * v1 + w1 * v0 + np.cross(v0, v1)
+    rv = np.where(rw < 0, -rv, rv)  # shorter arc
+    sin = np.linalg.norm(rv, axis=1, keepdims=True)
+    angle = 2.0 * np.arctan2(sin, np.abs(rw))
+    scale = np.where(sin > 1e-12, angle / np.where(sin > 1e-12, sin, 1.0), 2.0)
+    out[:, 3:] = rv * scale / dt[:, None]
     return out
 
 
@@ -97,42 +131,48 @@ class ContactExtractor:
         is_hand = np.zeros(m.ngeom, dtype=bool)
         is_hand[np.asarray(scene.hand_geoms, dtype=np.int64)] = True
         # a tip touches "the world" when the other geom is outside the hand, or another finger's tip
-        self.is_hand_not_tip = is_hand & (self.finger_of_geom < 0)
+        self.is_hand_not_tip = (is_hand & (self.finger_of_geom < 0)).tolist()
+        self._finger = self.finger_of_geom.tolist()
         if m.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:
             raise ValueError("the clone needs elliptic friction cones (efc_vel rows are then tangent velocities)")
 
-    def __call__(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    def into(self, data: mujoco.MjData, out: ReplayResult, t: int) -> None:
+        """Write frame ``t``'s per-finger quantities into ``out`` (rows are zero on entry)."""
         n = data.ncon
-        contact = np.zeros(schema.NUM_FINGERS, dtype=bool)
-        force = np.zeros(schema.NUM_FINGERS)
-        speed = np.zeros(schema.NUM_FINGERS)
-        depth = np.zeros(schema.NUM_FINGERS)
         if n == 0:
-            return contact, force, speed, depth, 0
+            return
         con = data.contact
-        geom = con.geom[:n]
-        f1, f2 = self.finger_of_geom[geom[:, 0]], self.finger_of_geom[geom[:, 1]]
-        other1, other2 = self.is_hand_not_tip[geom[:, 1]], self.is_hand_not_tip[geom[:, 0]]
-        touching = con.dist[:n] <= 0.0
+        geom = con.geom[:n].tolist()
+        finger, not_world = self._finger, self.is_hand_not_tip
+        hits = [(i, g1, g2) for i, (g1, g2) in enumerate(geom) if finger[g1] >= 0 or finger[g2] >= 0]
+        if not hits:
+            return
+        dist = con.dist[:n]
+        efc = con.efc_address[:n]
+        dim = con.dim[:n]
+        efc_vel, efc_force = data.efc_vel, data.efc_force
         count = 0
-        for side_finger, other_is_hand in ((f1, other1), (f2, other2)):
-            sel = np.flatnonzero((side_finger >= 0) & ~other_is_hand & touching)
-            # a tip-tip contact appears once with each finger on a side: both tips feel it
-            for i in sel:
-                f = int(side_finger[i])
-                adr = int(con.efc_address[i])
-                if adr < 0:  # excluded from the solver (e.g. contype filtering): still geometric contact
-                    v, fn = 0.0, 0.0
-                else:
-                    dim = int(con.dim[i])
-                    v = float(np.hypot(*data.efc_vel[adr + 1: adr + 3])) if dim >= 3 else 0.0
-                    fn = float(data.efc_force[adr])
-                contact[f] = True
-                force[f] += fn
-                speed[f] = max(speed[f], v)
-                depth[f] = max(depth[f], -float(con.dist[i]))
+        for i, g1, g2 in hits:
+            if dist[i] > 0.0:
+                continue
+            for f, other in ((finger[g1], g2), (finger[g2], g1)):
+                # a tip-tip contact counts once for each of the two fingers
+                if f < 0 or not_world[other]:
+                    continue
+                adr = int(efc[i])
+                if adr >= 0:
+                    fn = float(efc_force[adr])
+                    v = float(np.hypot(efc_vel[adr + 1], efc_vel[adr + 2])) if dim[i] >= 3 else 0.0
+                else:  # geometric contact the solver does not see (e.g. excluded by gap)
+                    fn, v = 0.0, 0.0
+                out.contact[t, f] = True
+                out.normal_force[t, f] += fn
+                if v > out.slip_speed[t, f]:
+                    out.slip_speed[t, f] = v
+                if -dist[i] > out.penetration[t, f]:
+                    out.penetration[t, f] = -dist[i]
                 count += 1
-        return contact, force, speed, depth, count
+        out.contacts_per_frame[t] = count
 
 
 def replay_episode(
@@ -155,7 +195,9 @@ def replay_episode(
     if missing:
         raise ValueError(f"no pose column for scene object(s) {sorted(missing)}")
     object_vels = {k: object_velocities(v, fps) for k, v in object_poses.items()}
-    data = data or mujoco.MjData(scene.model)
+    qpos, qvel = scene.episode_states(state, velocity, object_poses, object_vels)
+    model = scene.model
+    data = data or mujoco.MjData(model)
     extractor = extractor or ContactExtractor(scene)
     out = ReplayResult(
         contact=np.zeros((n, schema.NUM_FINGERS), dtype=bool),
@@ -165,10 +207,8 @@ def replay_episode(
         contacts_per_frame=np.zeros(n, dtype=np.int64),
     )
     for t in range(n):
-        scene.set_frame(data, state[t], velocity[t], {k: v[t] for k, v in object_poses.items()},
-                        {k: v[t] for k, v in object_vels.items()})
-        mujoco.mj_forward(scene.model, data)
-        c, f, s, d, k = extractor(data)
-        out.contact[t], out.normal_force[t], out.slip_speed[t], out.penetration[t] = c, f, s, d
-        out.contacts_per_frame[t] = k
+        data.qpos[:] = qpos[t]
+        data.qvel[:] = qvel[t]
+        mujoco.mj_forward(model, data)
+        extractor.into(data, out, t)
     return out

@@ -224,6 +224,44 @@ class Scene:
             else:
                 data.qvel[h.dof_adr] = 0.0
 
+    def episode_states(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        object_poses: Mapping[str, np.ndarray],
+        object_vels: Mapping[str, np.ndarray],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Whole-episode ``qpos`` (frames, nq) and ``qvel`` (frames, nv) built at once (for replay loops).
+
+        Same conventions as :meth:`set_frame`; every scene object needs a pose track (frames, 7) and a
+        velocity track (frames, 6). Everything else stays at the model's ``qpos0`` and zero velocity.
+        """
+        q, qd = np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64)
+        n = len(q)
+        if q.shape != (n, len(self.qpos_adr)) or qd.shape != q.shape:
+            raise ValueError(f"episode_states: joint tracks {q.shape} / {qd.shape}: expected (frames, "
+                             f"{len(self.qpos_adr)}) each, in schema.JOINTS order")
+        missing = sorted(set(self.objects) - set(object_poses)) + sorted(set(self.objects) - set(object_vels))
+        if missing:
+            raise ValueError(f"episode_states: no pose or velocity track for scene object(s) {missing}")
+        qpos = np.repeat(self.model.qpos0[None], n, axis=0)
+        qvel = np.zeros((n, self.model.nv))
+        qpos[:, self.qpos_adr] = q
+        qvel[:, self.dof_adr] = qd
+        for name, h in self.objects.items():
+            pose = np.asarray(object_poses[name], dtype=np.float64)
+            vel = np.asarray(object_vels[name], dtype=np.float64)
+            if pose.shape != (n, 7) or vel.shape != (n, 6):
+                raise ValueError(f"episode_states: object {name!r} tracks {pose.shape} / {vel.shape}: expected "
+                                 f"({n}, 7) poses and ({n}, 6) velocities")
+            norm = np.linalg.norm(pose[:, 3:], axis=1, keepdims=True)
+            if not (np.isfinite(norm) & (norm > 1e-9)).all():
+                raise ValueError(f"episode_states: object {name!r} has frames without a valid quaternion")
+            qpos[:, h.qpos_adr[:3]] = pose[:, :3]
+            qpos[:, h.qpos_adr[3:]] = pose[:, 3:] / norm
+            qvel[:, h.dof_adr] = vel
+        return qpos, qvel
+
     def set_ctrl(self, data: mujoco.MjData, target: np.ndarray) -> None:
         """Set the position-servo targets of the 23 joints (``schema.JOINTS`` order) in ``data.ctrl``."""
         target = np.asarray(target, dtype=np.float64).reshape(-1)

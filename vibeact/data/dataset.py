@@ -86,19 +86,18 @@ class VibeactDataset:
 
     def columns(self, keys: list[str] | tuple[str, ...], episodes: list[int] | None = None) -> dict:
         """Frame columns as numpy arrays ``(frames, dim)`` (all episodes, or the given ones in order)."""
-        hf = self.lerobot.hf_dataset.with_format("numpy")
-        if episodes is None:
-            rows = None
-        else:
-            rows = np.concatenate([np.arange(*self.episode_bounds[e]) for e in episodes]) if episodes else []
-        out = {}
+        hf = self.lerobot.hf_dataset
         for key in keys:
             if key not in hf.column_names:
                 raise VibeactDataError("no such column", file=self.root, field=key,
                                        expected=f"one of {hf.column_names}")
-            col = hf[key] if rows is None else hf[key][np.asarray(rows, dtype=np.int64)]
-            out[key] = np.asarray(col)
-        return out
+        table = hf.with_format("numpy", columns=list(keys))
+        if episodes is None:
+            ranges = [(0, len(hf))]
+        else:
+            ranges = [tuple(int(x) for x in self.episode_bounds[e]) for e in episodes]
+        parts = [table[a:b] for a, b in ranges]
+        return {k: np.concatenate([p[k] for p in parts]) if parts else np.zeros((0,)) for k in keys}
 
     def episode_columns(self, episode: int) -> dict[str, np.ndarray]:
         """Every parquet feature of one episode (LeRobot's own index columns excluded)."""

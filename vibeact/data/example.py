@@ -17,8 +17,13 @@ import soundfile as sf
 
 from vibeact import schema
 
-EXAMPLE_OBJECTS = ({"name": "surface_rig", "tracking": "fixed", "pose": [0.45, 0.0, 0.02, 1.0, 0.0, 0.0, 0.0]},
+EXAMPLE_OBJECTS = ({"name": "surface_rig", "tracking": "fixed", "pose": [0.55, -0.25, 0.75, 1.0, 0.0, 0.0, 0.0]},
                    {"name": "cube", "tracking": "mocap", "file": "object_poses.parquet"})
+#: Arm pose the example trajectories wander around (the xArm7's home pose, hand above the table).
+ARM_HOME = np.array([0.0, -0.247, 0.0, 0.909, 0.0, 1.15644, 0.0])
+#: Where the cube sweeps to: just beyond the index fingertip of the clone's rig in that pose, so that the
+#: example sessions have touches and slides to label.
+CUBE_SWEEP_CENTER = np.array([0.558, 0.048, 1.0355])
 
 
 def example_audio(seconds: float, rng: np.random.Generator, bits: int) -> np.ndarray:
@@ -65,12 +70,15 @@ def write_example_session(
     t = np.maximum.accumulate(t + np.arange(n) * 1e-9)
     freq = rng.uniform(0.2, 1.0, schema.NUM_JOINTS)
     phase = rng.uniform(0, 2 * np.pi, schema.NUM_JOINTS)
-    amp = rng.uniform(0.1, 0.6, schema.NUM_JOINTS)
+    amp = np.r_[rng.uniform(0.01, 0.04, schema.NUM_ARM_JOINTS), rng.uniform(0.05, 0.3, schema.NUM_HAND_JOINTS)]
+    side = np.array(["rot" in j for j in schema.HAND_JOINTS])  # keep the fingers from crossing sideways
+    amp[schema.NUM_ARM_JOINTS:][side] = 0.03
+    centre = np.r_[ARM_HOME, np.where(side, 0.0, 0.3)]
     w = 2 * np.pi * freq
-    pos = amp * np.sin(w * t[:, None] + phase)
+    pos = centre + amp * np.sin(w * t[:, None] + phase)
     vel = amp * w * np.cos(w * t[:, None] + phase)
     hold = np.floor(t * 50) / 50  # commands at 50 Hz, aimed 20 ms ahead
-    target = amp * np.sin(w * (hold[:, None] + 0.02) + phase)
+    target = centre + amp * np.sin(w * (hold[:, None] + 0.02) + phase)
     log = {schema.RAW_TIME_COLUMN: t}
     for q, arr in (("pos", pos), ("vel", vel), ("target", target)):
         log.update(dict(zip(schema.raw_joint_columns(q), arr.T, strict=True)))
@@ -79,8 +87,10 @@ def write_example_session(
     # mocap log of the cube
     m = int(seconds * mocap_hz) + 1
     tm = np.arange(m) / mocap_hz
-    yaw = 0.5 * np.sin(2 * np.pi * 0.3 * tm)
-    poses = np.stack([0.5 + 0.02 * np.sin(tm), 0.1 + 0.01 * np.cos(tm), 0.05 + 0 * tm,
+    yaw = 0.1 * np.sin(2 * np.pi * 0.3 * tm)
+    lift = 0.006 * np.sin(2 * np.pi * 0.5 * tm + rng.uniform(0, 2 * np.pi))  # up against the tip and away
+    slide = 0.02 * np.sin(2 * np.pi * 0.3 * tm)  # along it while touching
+    poses = np.stack([CUBE_SWEEP_CENTER[0] + slide, CUBE_SWEEP_CENTER[1] + 0 * tm, CUBE_SWEEP_CENTER[2] + lift,
                       np.cos(yaw / 2), 0 * tm, 0 * tm, np.sin(yaw / 2)], axis=1)
     mocap = {schema.RAW_TIME_COLUMN: tm, **dict(zip(schema.raw_pose_columns("cube"), poses.T, strict=True))}
     pd.DataFrame(mocap).to_parquet(d / "object_poses.parquet")

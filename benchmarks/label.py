@@ -1,0 +1,134 @@
+"""Labelling benchmark: clone replay speed against bare ``mj_forward`` over the same frames.
+
+Run ``.venv/bin/python benchmarks/label.py`` (``--quick`` for a short run). The example sessions of
+``vibeact.data.example`` (arm near its home pose, fingers flexing, a cube sweeping against and along the
+fingertips, so most frames have contacts) are ingested at 100 Hz under ``outputs/bench_label/``. Measured
+on one core (the process is pinned, thread pools limited to one thread):
+
+1. bare: ``qpos``/``qvel`` written and ``mj_forward`` run for every frame, nothing read back;
+2. replay: :func:`vibeact.clone.replay.replay_episode` (object velocities, forward, contact extraction);
+3. ``label_dataset`` end to end with one worker (column reads, replay, tactile vector, writing the new
+   dataset version);
+4. ``label_dataset`` with ``--workers 2`` on two cores (the process is unpinned for this row).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import time
+from pathlib import Path
+
+_ALL_CPUS = os.sched_getaffinity(0)
+CPU = min(_ALL_CPUS)
+os.sched_setaffinity(0, {CPU})
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ[_var] = "1"
+REPO = Path(__file__).resolve().parents[1]
+OUT = REPO / "outputs" / "bench_label"
+os.environ["HF_HOME"] = str(OUT / "hf")
+os.environ["HF_HUB_OFFLINE"] = "1"
+
+import mujoco  # noqa: E402
+
+from vibeact import schema  # noqa: E402
+from vibeact.clone.label import label_dataset, scene_for  # noqa: E402
+from vibeact.clone.replay import ContactExtractor, object_velocities, replay_episode, replay_scene  # noqa: E402
+from vibeact.clone.scene import RigConfig  # noqa: E402
+from vibeact.data.dataset import open_dataset  # noqa: E402
+from vibeact.data.example import write_example_session  # noqa: E402
+from vibeact.data.ingest import ingest  # noqa: E402
+
+
+def _episodes(ds):
+    keys = [schema.STATE_KEY, schema.VELOCITY_KEY, *(schema.object_pose_key(o) for o in ds.objects)]
+    return [ds.columns(keys, [e]) for e in range(ds.num_episodes)]
+
+
+def _best(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    sessions, seconds, repeats = (1, 10.0, 2) if args.quick else (3, 30.0, 3)
+
+    shutil.rmtree(OUT, ignore_errors=True)
+    for i in range(sessions):
+        write_example_session(OUT / "raw" / f"s{i}", seconds=seconds, episodes=2, seed=i)
+    ingest([OUT / "raw"], "bench/label", OUT / "dataset", progress=False)
+    ds = open_dataset("bench/label", OUT / "dataset")
+    fps, frames = ds.fps, ds.num_frames
+    audio_s = frames / fps
+
+    full = scene_for(ds, RigConfig())
+    scene = replay_scene(full)  # the labelling model (fingertip contacts only, no frictionloss rows)
+    model, data = scene.model, mujoco.MjData(scene.model)
+    extractor = ContactExtractor(scene)
+    episodes = _episodes(ds)
+    states = []
+    for cols in episodes:
+        poses = {o: cols[schema.object_pose_key(o)] for o in ds.objects}
+        vels = {o: object_velocities(p, fps) for o, p in poses.items()}
+        states.append(scene.episode_states(cols[schema.STATE_KEY], cols[schema.VELOCITY_KEY], poses, vels))
+
+    def bare(model=model, data=data) -> None:
+        for qpos, qvel in states:
+            for t in range(len(qpos)):
+                data.qpos[:] = qpos[t]
+                data.qvel[:] = qvel[t]
+                mujoco.mj_forward(model, data)
+
+    results = []
+
+    def replay() -> None:
+        results.clear()
+        for cols in episodes:
+            poses = {o: cols[schema.object_pose_key(o)] for o in ds.objects}
+            results.append(replay_episode(scene, cols[schema.STATE_KEY], cols[schema.VELOCITY_KEY], poses, fps=fps,
+                                          data=data, extractor=extractor))
+
+    bare()  # warm-up
+    t_bare = _best(bare, repeats)
+    t_replay = _best(replay, repeats)
+    t_full = _best(lambda: bare(full.model, mujoco.MjData(full.model)), repeats)
+    contact_frames = sum(int(r.contact.any(axis=1).sum()) for r in results)
+
+    def end_to_end(workers: int) -> float:
+        out = OUT / f"labelled_w{workers}"
+        shutil.rmtree(out, ignore_errors=True)
+        t0 = time.perf_counter()
+        label_dataset(ds, out, workers=workers, progress=False)
+        return time.perf_counter() - t0
+
+    t_label1 = end_to_end(1)
+    os.sched_setaffinity(0, _ALL_CPUS)
+    t_label2 = end_to_end(2) if len(_ALL_CPUS) >= 2 else float("nan")
+    os.sched_setaffinity(0, {CPU})
+
+    rows = [
+        ("bare mj_forward, labelling model (baseline)", t_bare, "1.00×"),
+        ("bare mj_forward, full simulation model", t_full, f"{t_full / t_bare:.2f}×"),
+        ("replay_episode (forward + contacts)", t_replay, f"{t_replay / t_bare:.2f}× (goal ≤ 1.5×)"),
+        ("label_dataset, 1 worker (end to end)", t_label1, f"{t_label1 / t_bare:.2f}×"),
+        (f"label_dataset, 2 workers on {len(_ALL_CPUS)} cores", t_label2, f"{t_label1 / t_label2:.2f}× faster than 1"),
+    ]
+    print(f"{frames} frames at {fps} Hz ({audio_s:.0f} s, {ds.num_episodes} episodes, {contact_frames} frames with "
+          f"fingertip contact), model nq={model.nq} nv={model.nv} ngeom={model.ngeom}; pinned to CPU {CPU}\n")
+    print("| measurement | seconds | × real time | ratio |")
+    print("|---|---:|---:|---|")
+    for name, t, ratio in rows:
+        goal = " (goal ≥ 200×)" if name.startswith("replay") or name.startswith("label_dataset, 1") else ""
+        print(f"| {name} | {t:.3f} | {audio_s / t:.0f}×{goal} | {ratio} |")
+
+
+if __name__ == "__main__":
+    main()

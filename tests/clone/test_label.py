@@ -1,0 +1,173 @@
+"""End to end: a recorded touch-and-slide session → ingest → clone labels as a new content version."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import soundfile as sf
+from rig_geometry import Rig, plate_asset
+
+from vibeact import schema, tactile
+from vibeact.clone import label as label_mod
+from vibeact.clone.label import label_dataset
+from vibeact.data._lerobot import VIDEO_BACKEND, LeRobotDataset
+from vibeact.data.dataset import open_dataset
+from vibeact.data.example import example_audio
+from vibeact.data.ingest import ingest
+
+MOCAP_HZ = 200.0
+SLIDE = 0.020  # m/s
+# phases of each episode [s]: away, touch still, slide, away, touch still, away
+PHASES = [("away", 0.3), ("touch", 0.3), ("slide", 0.4), ("away", 0.3), ("touch", 0.3), ("away", 0.2)]
+
+
+def _plate_track(rig: Rig, t: np.ndarray) -> np.ndarray:
+    d, s = rig.side_only_index("plate", [rig.distal, [0, 0, -1], [0, 0, 1]])
+    tangent = np.cross(d, [0.0, 0.0, 1.0])
+    tangent /= np.linalg.norm(tangent)
+    touch, away = rig.plate_pose(d, s - 0.001), rig.plate_pose(d, s + 0.02)
+    out = np.empty((len(t), 7))
+    edges = np.cumsum([0.0] + [p[1] for p in PHASES])
+    episode_len = edges[-1]
+    for i, ti in enumerate(t):
+        local = ti % episode_len
+        k = int(np.searchsorted(edges, local, side="right") - 1)
+        name = PHASES[min(k, len(PHASES) - 1)][0]
+        out[i] = away if name == "away" else touch
+        if name == "slide":
+            out[i, :3] += tangent * SLIDE * (local - edges[k])
+    return out
+
+
+@pytest.fixture(scope="module")
+def touch_dataset(tmp_path_factory):
+    """A session of two episodes in which a plate touches, slides along and leaves the still index tip."""
+    base = tmp_path_factory.mktemp("touch")
+    rig = Rig(base)
+    episode_len = sum(p[1] for p in PHASES)
+    seconds = 2 * episode_len + 0.02
+    raw = base / "raw" / "touch"
+    raw.mkdir(parents=True)
+    t = np.arange(int(seconds * 250) + 1) / 250
+    log = {schema.RAW_TIME_COLUMN: t}
+    for q in ("pos", "vel", "target"):
+        values = rig.q if q != "vel" else np.zeros_like(rig.q)
+        log.update({c: np.full(len(t), v) for c, v in zip(schema.raw_joint_columns(q), values, strict=True)})
+    pd.DataFrame(log).to_parquet(raw / "robot_states.parquet")
+    tm = np.arange(int(seconds * MOCAP_HZ) + 1) / MOCAP_HZ
+    poses = _plate_track(rig, tm)
+    pd.DataFrame({schema.RAW_TIME_COLUMN: tm, **dict(zip(schema.raw_pose_columns("plate"), poses.T, strict=True))}
+                 ).to_parquet(raw / "plate.parquet")
+    sf.write(raw / "audio.flac", example_audio(seconds + 0.1, np.random.default_rng(0), 24) << 8,
+             schema.AUDIO_SAMPLE_RATE, subtype="PCM_24")
+    info = {
+        "format_version": 1, "session_id": "touch", "task": "touch and slide", "kind": "fixed-object",
+        "audio": {"file": "audio.flac", "sample_rate": 48000, "channels": list(schema.MICROPHONES)},
+        "clock": {"audio_offset_s": 0.0}, "robot_log": {"file": "robot_states.parquet"},
+        "objects": [{"name": "plate", "tracking": "mocap", "file": "plate.parquet"}],
+        "episodes": [{"start": 0.0, "end": episode_len - 0.01}, {"start": episode_len, "end": 2 * episode_len}],
+    }
+    (raw / "session.json").write_text(json.dumps(info))
+    ingest([raw], "test/touch", base / "dataset", progress=False)
+    return base / "dataset", {"plate": plate_asset(base, "plate")}
+
+
+def _labels(root):
+    ds = open_dataset("test/touch", root)
+    return ds, ds.columns(list(schema.LABEL_KEYS))
+
+
+def test_labels_match_the_recorded_touches(touch_dataset, tmp_path):
+    root, assets = touch_dataset
+    report = label_dataset(open_dataset("test/touch", root), tmp_path / "v1.1", object_assets=assets,
+                           progress=False)
+    assert report.content_version == "1.1" and report.episodes == 2
+    labelled, cols = _labels(report.root)
+    assert labelled.has_labels and labelled.meta.content_version == "1.1"
+    entry = labelled.meta.history[-1]
+    assert entry["op"] == "label" and len(entry["params"]["clone_model_sha256"]) == 64
+    assert entry["params"]["tactile"]["slip_threshold"] == 0.005 and entry["code_version"]
+    LeRobotDataset("test/touch", root=report.root, video_backend=VIDEO_BACKEND)  # stock loader still opens it
+
+    fps = labelled.fps
+    for e in range(2):
+        a, b = labelled.episode_bounds[e] - labelled.episode_bounds[0, 0]
+        contact = cols[schema.LABEL_CONTACT_KEY][a:b, 0] > 0.5
+        t = np.arange(b - a) / fps
+        # in contact during touch + slide + touch, apart from the frames at phase boundaries
+        assert contact[(t > 0.32) & (t < 0.98)].all() and contact[(t > 1.32) & (t < 1.58)].all()
+        assert not contact[(t < 0.28) | ((t > 1.02) & (t < 1.28)) | (t > 1.62)].any()
+        onset = cols[schema.LABEL_ONSET_KEY][a:b, 0]
+        starts = np.flatnonzero(np.diff(np.r_[0.0, onset]) > 0)
+        assert len(starts) == 2 and onset.sum() == 2 * tactile.steps_for(3 * schema.CONTROL_DT, fps)
+        slip = cols[schema.LABEL_SLIP_KEY][a:b, 0]
+        sliding = (t > 0.63) & (t < 0.97)
+        assert (slip[sliding] == 1).all() and (slip[(t > 0.32) & (t < 0.57)] == 0).all()
+        np.testing.assert_allclose(cols[schema.LABEL_SLIP_SPEED_KEY][a:b, 0][sliding], SLIDE, rtol=0.1)
+        z = cols[schema.LABEL_TACTILE_KEY][a:b]
+        np.testing.assert_array_equal(z[:, 2], onset)
+        np.testing.assert_array_equal(z[:, 0], slip)
+    assert not (cols[schema.LABEL_CONTACT_KEY][:, 1:] > 0).any()
+    # the audio travels unchanged
+    src = open_dataset("test/touch", root)
+    np.testing.assert_array_equal(src.audio_window(1, 0.5)[0], labelled.audio_window(1, 0.5)[0])
+    assert [r["onsets"] for r in report.per_finger] == [4, 0, 0, 0]
+    assert "contact %" in report.table()
+
+
+def test_labels_are_identical_across_runs_and_workers(touch_dataset, tmp_path):
+    root, assets = touch_dataset
+    ds = open_dataset("test/touch", root)
+    one = label_dataset(ds, tmp_path / "one", object_assets=assets, progress=False)
+    two = label_dataset(ds, tmp_path / "two", object_assets=assets, workers=2, progress=False)
+    again = label_dataset(ds, tmp_path / "again", object_assets=assets, progress=False)
+    ref = _labels(one.root)[1]
+    for other in (two, again):
+        cols = _labels(other.root)[1]
+        for k in schema.LABEL_KEYS:
+            np.testing.assert_array_equal(ref[k], cols[k], err_msg=k)
+
+
+def test_interrupted_labelling_resumes(touch_dataset, tmp_path, monkeypatch):
+    root, assets = touch_dataset
+    ds = open_dataset("test/touch", root)
+    real = label_mod._label_one
+
+    def flaky(episode, *args, **kwargs):
+        if episode == 1:
+            raise KeyboardInterrupt
+        return real(episode, *args, **kwargs)
+
+    monkeypatch.setattr(label_mod, "_label_one", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        label_dataset(ds, tmp_path / "out", object_assets=assets, progress=False)
+    assert not (tmp_path / "out").exists()
+    monkeypatch.setattr(label_mod, "_label_one", real)
+    report = label_dataset(ds, tmp_path / "out", object_assets=assets, progress=False)
+    assert report.resumed == 1
+    fresh = label_dataset(ds, tmp_path / "fresh", object_assets=assets, progress=False)
+    a, b = _labels(report.root)[1], _labels(fresh.root)[1]
+    for k in schema.LABEL_KEYS:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_relabelling_makes_another_version_and_keeps_the_first(touch_dataset, tmp_path):
+    root, assets = touch_dataset
+    first = label_dataset(open_dataset("test/touch", root), tmp_path / "v1.1", object_assets=assets, progress=False)
+    strict = tactile.TactileParams(slip_threshold=0.05)
+    second = label_dataset(open_dataset("test/touch", first.root), object_assets=assets, params=strict,
+                           progress=False)
+    assert second.root == tmp_path / "v1.1_v1.2" and second.content_version == "1.2"
+    old, new = _labels(first.root)[1], _labels(second.root)[1]
+    # 20 mm/s sliding is slip at 5 mm/s but not at 50 mm/s; only the fast approach / retreat frames stay slip
+    assert new[schema.LABEL_SLIP_KEY].sum() < old[schema.LABEL_SLIP_KEY].sum() - 40
+    assert ((new[schema.LABEL_SLIP_KEY] > 0) <= (old[schema.LABEL_SLIP_KEY] > 0)).all()
+    np.testing.assert_array_equal(old[schema.LABEL_CONTACT_KEY], new[schema.LABEL_CONTACT_KEY])
+    history = open_dataset("test/touch", second.root).meta.history
+    assert [h["op"] for h in history] == ["ingest", "label", "label"]
+    assert history[-1]["params"]["tactile"]["slip_threshold"] == 0.05
+    with pytest.raises(FileExistsError):
+        label_dataset(open_dataset("test/touch", root), first.root, object_assets=assets, progress=False)

@@ -1,0 +1,142 @@
+"""The clone's labels against known physics."""
+
+import mujoco
+import numpy as np
+import pytest
+from rig_geometry import unit
+
+from vibeact import schema, tactile
+from vibeact.clone.replay import object_velocities, replay_episode
+from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement, RigConfig, build_scene
+
+FPS = 100.0
+
+
+def _tangent(d):
+    t = np.cross(d, [0.0, 0.0, 1.0])
+    return unit(t if np.linalg.norm(t) > 0.1 else np.cross(d, [1.0, 0.0, 0.0]))
+
+
+def _slide(rig, speed, frames=40):
+    d, s = rig.side_only_index("plate", [rig.distal, [0, 0, -1], [0, 0, 1], [1, 0, 0], [-1, 0, 0]])
+    t = _tangent(d)
+    k = np.arange(frames)[:, None]
+    base = rig.plate_pose(d, s - 0.001)
+    poses = np.repeat(base[None], frames, axis=0)
+    poses[:, :3] += t * speed * k / FPS
+    state = np.repeat(rig.q[None], frames, axis=0)
+    return replay_episode(rig.scene, state, np.zeros_like(state),
+                          {"plate": poses, "plate2": np.repeat(rig.poses["plate2"][None], frames, axis=0)}, fps=FPS)
+
+
+def test_sliding_at_20_mm_s_is_slip(rig):
+    res = _slide(rig, 0.020)
+    assert res.contact[:, 0].all() and not res.contact[:, 1:].any()
+    np.testing.assert_allclose(res.slip_speed[:, 0], 0.020, rtol=0.10)
+    z = tactile.legacy_vector(res.contact, res.slip_speed, FPS)
+    assert (z[:, 0] == 1).all()  # b of the index finger
+    assert (res.normal_force[:, 0] > 0).all() and (res.penetration[:, 0] > 0).all()
+
+
+def test_sliding_at_2_mm_s_is_not_slip(rig):
+    res = _slide(rig, 0.002)
+    assert res.contact[:, 0].all()
+    np.testing.assert_allclose(res.slip_speed[:, 0], 0.002, rtol=0.10)
+    assert (tactile.legacy_vector(res.contact, res.slip_speed, FPS)[:, 0] == 0).all()
+
+
+def test_touch_lift_touch_gives_two_onsets_of_three_steps(rig):
+    d, s = rig.side_only_index("plate", [rig.distal, [0, 0, -1], [0, 0, 1], [1, 0, 0]])
+    touch, away = rig.plate_pose(d, s - 0.001), rig.plate_pose(d, s + 0.02)
+    plan = [touch] * 10 + [away] * 6 + [touch] * 10 + [away] * 4
+    poses = np.stack(plan)
+    n = len(poses)
+    state = np.repeat(rig.q[None], n, axis=0)
+    res = replay_episode(rig.scene, state, np.zeros_like(state),
+                         {"plate": poses, "plate2": np.repeat(rig.poses["plate2"][None], n, axis=0)},
+                         fps=schema.CONTROL_HZ)
+    assert res.contact[:, 0].tolist() == [True] * 10 + [False] * 6 + [True] * 10 + [False] * 4
+    e = tactile.legacy_vector(res.contact, res.slip_speed, schema.CONTROL_HZ)[:, 2]
+    assert e.tolist() == ([1.0] * 3 + [0.0] * 13) + ([1.0] * 3 + [0.0] * 11)
+
+
+def test_two_contacts_on_one_tip_take_the_larger_slip(rig):
+    d1, s1 = rig.side_only_index("plate", [rig.distal, [0, 0, -1], [0, 0, 1]])
+    t = _tangent(d1)
+    e = unit(np.cross(d1, t))
+    d2, s2 = rig.side_only_index("plate2", [e, -e])
+    frames = 20
+    k = np.arange(frames)[:, None] / FPS
+    state = np.repeat(rig.q[None], frames, axis=0)
+    for v1, v2 in [(0.020, 0.008), (0.004, 0.015)]:
+        p1 = np.repeat(rig.plate_pose(d1, s1 - 0.001)[None], frames, axis=0)
+        p2 = np.repeat(rig.plate_pose(d2, s2 - 0.001)[None], frames, axis=0)
+        p1[:, :3] += t * v1 * k
+        p2[:, :3] += t * v2 * k
+        res = replay_episode(rig.scene, state, np.zeros_like(state), {"plate": p1, "plate2": p2}, fps=FPS)
+        assert (res.contacts_per_frame >= 2).all()
+        np.testing.assert_allclose(res.slip_speed[:, 0], max(v1, v2), rtol=0.10)
+
+
+def test_still_contact_and_resting_object_have_no_slip(rig):
+    d, s = rig.side_only_index("plate", [rig.distal, [0, 0, -1], [0, 0, 1]])
+    frames = 10
+    state = np.repeat(rig.q[None], frames, axis=0)
+    res = replay_episode(rig.scene, state, np.zeros_like(state),
+                         {"plate": np.repeat(rig.plate_pose(d, s - 0.001)[None], frames, axis=0),
+                          "plate2": np.repeat(rig.poses["plate2"][None], frames, axis=0)}, fps=FPS)
+    assert res.contact[:, 0].all()
+    assert res.slip_speed.max() < 1e-9
+    assert not tactile.legacy_vector(res.contact, res.slip_speed, FPS)[:, 0::3].any()
+
+
+def test_free_object_resting_on_the_table_under_a_still_hand():
+    scene = build_scene(RigConfig(), [ObjectPlacement("cube")])
+    frames = 10
+    cube = np.tile([0.55, 0.25, TABLE_TOP_Z + 0.0249, 1, 0, 0, 0], (frames, 1))  # resting, 0.1 mm into the top
+    state = np.repeat(scene.home_q[None], frames, axis=0)
+    res = replay_episode(scene, state, np.zeros_like(state), {"cube": cube}, fps=FPS)
+    assert not res.contact.any() and res.slip_speed.max() == 0.0
+    assert (object_velocities(cube, FPS) == 0).all()
+
+
+def test_object_velocities_follow_the_track():
+    t = np.arange(20)[:, None] / FPS
+    yaw = 0.5 * t[:, 0]  # 0.5 rad/s about z
+    poses = np.concatenate([0.03 * t * [1, 0, 0], np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], 1)],
+                           axis=1)
+    v = object_velocities(poses, FPS)
+    np.testing.assert_allclose(v[:, :3], np.tile([0.03, 0, 0], (20, 1)), atol=1e-12)
+    np.testing.assert_allclose(v[:, 5], 0.5, rtol=1e-6)
+
+
+def test_object_angular_velocity_equals_mujoco_subquat():
+    rng = np.random.default_rng(0)
+    quats = [np.array([1.0, 0, 0, 0])]
+    for i in range(30):  # a wandering orientation, stored with random sign flips (q and -q are one rotation)
+        dq = np.r_[1.0, rng.normal(scale=0.05, size=3)]
+        q = np.zeros(4)
+        mujoco.mju_mulQuat(q, quats[-1], dq / np.linalg.norm(dq))
+        quats.append(q * (-1 if i % 3 == 0 else 1))
+    poses = np.c_[rng.normal(size=(31, 3)), np.array(quats)]
+    v = object_velocities(poses, FPS)
+    ref = np.zeros(3)
+    for t in range(1, 30):
+        mujoco.mju_subQuat(ref, poses[t + 1, 3:], poses[t - 1, 3:])
+        np.testing.assert_allclose(v[t, 3:], ref * FPS / 2, atol=1e-9)
+
+
+def test_fingertip_replay_model_keeps_labels(rig):
+    from vibeact.clone.replay import ReplayParams, replay_scene
+
+    res_all = _slide(rig, 0.02)
+    rig.scene = replay_scene(rig.scene, ReplayParams())
+    res_tips = _slide(rig, 0.02)
+    np.testing.assert_array_equal(res_all.contact, res_tips.contact)
+    np.testing.assert_allclose(res_all.slip_speed, res_tips.slip_speed, atol=1e-9)
+    assert rig.scene.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS
+
+
+def test_replay_needs_every_scene_object(rig):
+    with pytest.raises(ValueError, match="plate2"):
+        replay_episode(rig.scene, rig.q[None], rig.zero[None], {"plate": rig.poses["plate"][None]}, fps=FPS)
