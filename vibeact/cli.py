@@ -89,6 +89,12 @@ def cmd_label(args) -> None:
     print(report.table())
 
 
+def cmd_label_quality(args) -> None:
+    from vibeact.clone.quality import label_quality
+
+    print(label_quality(_open(args), tolerance=args.tolerance).table())
+
+
 def cmd_demo(args) -> None:
     from vibeact.demo import run_demo
 
@@ -149,6 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--object-asset", action="append", default=[], metavar="NAME=MJCF",
                    help="use this MJCF for an object instead of assets/objects/NAME.xml")
     p.set_defaults(func=cmd_label)
+
+    p = sub.add_parser("label-quality", help="clone labels against the world truth of a synthetic dataset")
+    _dataset_args(p)
+    p.add_argument("--tolerance", type=int, default=1, help="onset matching tolerance [frames]")
+    p.set_defaults(func=cmd_label_quality)
 
     p = sub.add_parser("demo", help="generate, ingest and describe a small dataset")
     p.add_argument("--out", type=Path, default=Path("outputs/demo"))
