@@ -22,7 +22,6 @@ from pathlib import Path
 
 _ALL_CPUS = os.sched_getaffinity(0)
 CPU = min(_ALL_CPUS)
-os.sched_setaffinity(0, {CPU})
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ[_var] = "1"
 REPO = Path(__file__).resolve().parents[1]
@@ -59,6 +58,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
+    # pinned here, not at import: spawned label workers import this module again and must not be pinned
+    os.sched_setaffinity(0, {CPU})
     sessions, seconds, repeats = (1, 10.0, 2) if args.quick else (3, 30.0, 3)
 
     shutil.rmtree(OUT, ignore_errors=True)

@@ -116,10 +116,11 @@ def _wav_declared_frames(path: Path, info: sf._SoundFileInfo) -> int | None:
 
 
 def _clip_limits(subtype: str) -> tuple[float, float]:
+    """Full-scale limits of blocks as read: left-aligned int32 for PCM, [-1, 1] for float files."""
     bits = schema.AUDIO_SUBTYPES.get(subtype)
-    if bits is None:  # float input: full scale is 1.0
+    if bits is None:
         return -1.0, 1.0
-    return -1.0, (2 ** (bits - 1) - 1) / 2 ** (bits - 1)
+    return -(2**31), (2 ** (bits - 1) - 1) << (32 - bits)
 
 
 def store_audio(src: str | Path, dst: str | Path, *, channels: int, sample_rate: int) -> StoredAudio:
@@ -167,7 +168,8 @@ def store_audio(src: str | Path, dst: str | Path, *, channels: int, sample_rate:
         )
         try:
             with sf.SoundFile(str(src)) as f:
-                for block in f.blocks(_BLOCK_FRAMES, dtype="float32" if not is_float else "float64"):
+                # integer PCM is read as left-aligned int32: exact, and cheaper to check and re-encode
+                for block in f.blocks(_BLOCK_FRAMES, dtype="float64" if is_float else "int32"):
                     if is_float and not np.isfinite(block).all():
                         bad = int(np.flatnonzero(~np.isfinite(block).all(axis=1))[0]) + n_read
                         raise VibeactDataError(
@@ -176,7 +178,7 @@ def store_audio(src: str | Path, dst: str | Path, *, channels: int, sample_rate:
                         )
                     n_clipped += int(np.count_nonzero((block <= lo) | (block >= hi)))
                     if writer is not None:
-                        writer.write(np.clip(block, -1.0, hi) if is_float else block)
+                        writer.write(np.clip(block, -1.0, 1.0) if is_float else block)
                     n_read += len(block)
         finally:
             if writer is not None:

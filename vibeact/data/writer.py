@@ -8,6 +8,7 @@ complete, so a failure never leaves a half-written root and never touches an exi
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import shutil
 from collections.abc import Iterable
@@ -139,6 +140,9 @@ def _write_episodes(
     ds = LeRobotDataset.create(
         repo_id=repo_id, fps=fps, features=own, root=tmp, robot_type=schema.ROBOT_TYPE, use_videos=False
     )
+    # save_episode looks the task up once per frame (a pandas .loc each); a task's index never changes
+    # once it is registered, which save_episode does before the lookups, so the answers can be cached.
+    ds.meta.get_task_index = functools.lru_cache(maxsize=None)(ds.meta.get_task_index)
     try:
         placed: dict[Path, str] = {}
         audio_episodes = []
