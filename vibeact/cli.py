@@ -95,6 +95,14 @@ def cmd_label_quality(args) -> None:
     print(label_quality(_open(args), tolerance=args.tolerance).table())
 
 
+def cmd_synth(args) -> None:
+    from vibeact.synth.session import synthesize
+
+    paths = synthesize(args.kind, args.minutes, args.seed, args.out, session_seconds=args.session_minutes * 60.0,
+                       workers=args.workers)
+    print(f"{args.out}: {len(paths)} {args.kind} sessions ({args.minutes:g} min, seed {args.seed})")
+
+
 def cmd_demo(args) -> None:
     from vibeact.demo import run_demo
 
@@ -160,6 +168,15 @@ def build_parser() -> argparse.ArgumentParser:
     _dataset_args(p)
     p.add_argument("--tolerance", type=int, default=1, help="onset matching tolerance [frames]")
     p.set_defaults(func=cmd_label_quality)
+
+    p = sub.add_parser("synth", help="synthetic rig: raw teleop sessions (recording format) with ground truth")
+    p.add_argument("--kind", choices=("fixed-object", "moving-object"), required=True)
+    p.add_argument("--minutes", type=float, required=True, help="total length of the sessions")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="folder that receives one folder per session")
+    p.add_argument("--session-minutes", type=float, default=3.0, help="length of one session")
+    p.add_argument("--workers", type=int, default=1, help="sessions synthesized in parallel")
+    p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("demo", help="generate, ingest and describe a small dataset")
     p.add_argument("--out", type=Path, default=Path("outputs/demo"))
