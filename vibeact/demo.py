@@ -1,44 +1,71 @@
-"""``make demo``: generate small raw sessions, ingest them, label them in the clone, print ``vibeact info``."""
+"""``make demo``: the whole data pipeline on the embedded default data.
+
+For each demo dataset of ``datasets/`` (its ``build.json``: kind, minutes, seed), the synthetic rig writes
+raw teleop sessions, ingest turns them into a LeRobot dataset with fingertip audio, the clone labels them
+(a new content version), and the labels are scored against the world's truth. Everything goes under
+``outputs/demo/``; every dataset root there opens with a stock ``LeRobotDataset``.
+"""
 
 from __future__ import annotations
 
+import json
 import shutil
+import time
 from pathlib import Path
 
 from vibeact.data.dataset import open_dataset
-from vibeact.data.example import write_example_session
 from vibeact.data.info import describe
 from vibeact.data.ingest import ingest
 
-DEMO_REPO_ID = "local/vibeact_demo"
+DATASETS_DIR = Path(__file__).resolve().parents[1] / "datasets"
+DEMO_DATASETS = ("vibeact_synth_fixed", "vibeact_synth_moving")
+_FALLBACK = {  # used when the package runs without the repository's datasets/ folder
+    "vibeact_synth_fixed": {"kind": "fixed-object", "minutes": 2, "seed": 0, "session_minutes": 3},
+    "vibeact_synth_moving": {"kind": "moving-object", "minutes": 2, "seed": 0, "session_minutes": 3},
+}
 
 
-def run_demo(out: str | Path = "outputs/demo", *, sessions: int = 2, seconds: float = 8.0) -> Path:
-    """Write ``sessions`` example recordings under ``out/raw``, ingest them to ``out/dataset``, label them
-    to ``out/dataset_labelled`` and print both datasets' info; returns the labelled root."""
+def build_config(name: str) -> dict:
+    """A demo dataset's build config (``datasets/<name>/build.json``)."""
+    path = DATASETS_DIR / name / "build.json"
+    return json.loads(path.read_text()) if path.exists() else {"name": name, **_FALLBACK[name]}
+
+
+def run_demo(out: str | Path = "outputs/demo", *, minutes: float | None = None, workers: int = 2) -> dict[str, Path]:
+    """Synthesize → ingest → label → label quality for each demo dataset; returns the labelled roots.
+
+    ``minutes`` overrides the build configs' sizes (the tests use a few seconds).
+    """
     from vibeact.clone.label import label_dataset
+    from vibeact.clone.quality import label_quality
+    from vibeact.data._lerobot import VIDEO_BACKEND, LeRobotDataset
+    from vibeact.synth.session import synthesize
 
     out = Path(out)
-    raw, root, labelled = out / "raw", out / "dataset", out / "dataset_labelled"
-    for path in (raw, root, labelled):
-        shutil.rmtree(path, ignore_errors=True)
-    for i in range(sessions):
-        write_example_session(raw / f"session-{i:03d}", seconds=seconds, episodes=2, seed=i,
-                              audio_format="flac" if i % 2 == 0 else "wav")
-    report = ingest([raw], DEMO_REPO_ID, root)
-    print(f"ingested {report.sessions} sessions, {report.episodes} episodes, {report.audio_seconds:.1f} s of "
-          f"audio at {report.realtime_factor:.0f}x real time\n")
-
-    from vibeact.data._lerobot import VIDEO_BACKEND, LeRobotDataset
-
-    stock = LeRobotDataset(DEMO_REPO_ID, root=root, video_backend=VIDEO_BACKEND)
-    print(f"stock LeRobotDataset opens it: {stock.num_episodes} episodes, {len(stock)} frames\n")
-    report = label_dataset(open_dataset(DEMO_REPO_ID, root), labelled)
-    print(f"\nlabelled in the clone: content version {report.content_version}, {report.frames} frames "
-          f"({report.realtime_factor:.0f}x real time)\n")
-    print(report.table() + "\n")
-    stock = LeRobotDataset(DEMO_REPO_ID, root=labelled, video_backend=VIDEO_BACKEND)
-    print(f"stock LeRobotDataset opens the labelled version too: {len(stock)} frames, "
-          f"{sum(k.startswith('label.') for k in stock.features)} label features\n")
-    print(describe(open_dataset(DEMO_REPO_ID, labelled)))
+    labelled: dict[str, Path] = {}
+    for name in DEMO_DATASETS:
+        cfg = build_config(name)
+        repo_id = f"local/{name}"
+        raw, root, lab = out / "raw" / name, out / name, out / f"{name}_labelled"
+        for path in (raw, root, lab):
+            shutil.rmtree(path, ignore_errors=True)
+        t0 = time.perf_counter()
+        size = cfg["minutes"] if minutes is None else minutes
+        print(f"\n=== {name}: {cfg['kind']}, {size:g} min, seed {cfg['seed']} ===")
+        synthesize(cfg["kind"], size, cfg["seed"], raw, session_seconds=60.0 * cfg["session_minutes"],
+                   workers=workers)
+        report = ingest([raw], repo_id, root)
+        print(f"ingested {report.sessions} sessions, {report.episodes} episodes, {report.audio_seconds:.0f} s of "
+              f"audio at {report.realtime_factor:.0f}x real time")
+        lr = label_dataset(open_dataset(repo_id, root), lab, workers=workers)
+        print(f"labelled in the clone: content version {lr.content_version} ({lr.realtime_factor:.0f}x real time)\n")
+        print(lr.table() + "\n")
+        ds = open_dataset(repo_id, lab)
+        print(label_quality(ds).table())
+        for path in (root, lab):
+            LeRobotDataset(repo_id, root=path, video_backend=VIDEO_BACKEND)  # stock LeRobot opens every root
+        print(f"\n{name} done in {time.perf_counter() - t0:.0f} s")
+        labelled[name] = lab
+    print()
+    print(describe(open_dataset(f"local/{DEMO_DATASETS[0]}", labelled[DEMO_DATASETS[0]]), max_episodes=8))
     return labelled
