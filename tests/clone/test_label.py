@@ -104,7 +104,8 @@ def test_labels_match_the_recorded_touches(touch_dataset, tmp_path):
         starts = np.flatnonzero(np.diff(np.r_[0.0, onset]) > 0)
         assert len(starts) == 2 and onset.sum() == 2 * tactile.steps_for(3 * schema.CONTROL_DT, fps)
         slip = cols[schema.LABEL_SLIP_KEY][a:b, 0]
-        sliding = (t > 0.63) & (t < 0.97)
+        sliding = (t > 0.66) & (t < 0.94)  # the track jumps at 0.6 s and 1.0 s: keep 50 ms (half the
+        # replay's velocity-smoothing window) away from the jumps
         assert (slip[sliding] == 1).all() and (slip[(t > 0.32) & (t < 0.57)] == 0).all()
         np.testing.assert_allclose(cols[schema.LABEL_SLIP_SPEED_KEY][a:b, 0][sliding], SLIDE, rtol=0.1)
         z = cols[schema.LABEL_TACTILE_KEY][a:b]

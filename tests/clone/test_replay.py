@@ -140,3 +140,23 @@ def test_fingertip_replay_model_keeps_labels(rig):
 def test_replay_needs_every_scene_object(rig):
     with pytest.raises(ValueError, match="plate2"):
         replay_episode(rig.scene, rig.q[None], rig.zero[None], {"plate": rig.poses["plate"][None]}, fps=FPS)
+
+
+def test_velocities_from_positions_are_smoothed_derivatives():
+    from vibeact.clone.replay import joint_velocities
+
+    t = np.arange(300) / FPS
+    q = np.tile(0.3 * np.sin(2 * np.pi * 0.2 * t)[:, None], (1, 23))
+    true = 0.3 * 2 * np.pi * 0.2 * np.cos(2 * np.pi * 0.2 * t)
+    noisy = q + np.random.default_rng(0).normal(0, 5e-5, q.shape)  # encoder noise
+    smooth = joint_velocities(noisy, FPS, 0.1)
+    raw = joint_velocities(noisy, FPS, 0.0)
+    err_smooth = np.abs(smooth[10:-10] - true[10:-10, None]).mean()
+    err_raw = np.abs(raw[10:-10] - true[10:-10, None]).mean()
+    assert err_smooth < 0.002 and err_smooth < err_raw / 4
+    # objects: mocap noise of 0.5 mm differentiated at 100 Hz is tens of mm/s unless smoothed
+    poses = np.c_[0.01 * t, 0 * t, 0 * t, np.ones_like(t), 0 * t, 0 * t, 0 * t]
+    poses[:, :3] += np.random.default_rng(1).normal(0, 5e-4, (len(t), 3))
+    v_raw = object_velocities(poses, FPS)[10:-10, 0]
+    v_smooth = object_velocities(poses, FPS, 0.1)[10:-10, 0]
+    assert np.abs(v_raw - 0.01).mean() > 3 * np.abs(v_smooth - 0.01).mean()
