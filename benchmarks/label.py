@@ -60,7 +60,7 @@ def main() -> None:
     args = parser.parse_args()
     # pinned here, not at import: spawned label workers import this module again and must not be pinned
     os.sched_setaffinity(0, {CPU})
-    sessions, seconds, repeats = (1, 10.0, 2) if args.quick else (3, 30.0, 3)
+    sessions, seconds, repeats = (1, 10.0, 2) if args.quick else (4, 60.0, 3)
 
     shutil.rmtree(OUT, ignore_errors=True)
     for i in range(sessions):

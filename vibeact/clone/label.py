@@ -83,6 +83,8 @@ _WORKER: dict = {}
 
 
 def _init_worker(rig: RigConfig, objects: tuple[str, ...], assets: dict[str, Path], replay: ReplayParams) -> None:
+    import scipy.signal  # noqa: F401  (the replay's velocity smoothing; imported once here, not in the first episode)
+
     scene = replay_scene(build_scene(rig, _placements(objects, assets)), replay)
     _WORKER.update(scene=scene, data=mujoco.MjData(scene.model), extractor=ContactExtractor(scene))
 
