@@ -22,11 +22,11 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Mapping
-from importlib import metadata as _metadata
 from pathlib import Path
 from typing import Any
 
 from vibeact import schema
+from vibeact.data.meta import code_version
 from vibeact.errors import SchemaMismatchError, VibeactDataError
 
 #: ``format`` field of every estimator config.json.
@@ -35,14 +35,6 @@ CHECKPOINT_FORMAT = "vibeact-tactile-estimator"
 CHECKPOINT_FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
-
-
-def vibeact_version() -> str:
-    """The installed vibeact version (recorded in every checkpoint)."""
-    try:
-        return _metadata.version("vibeact")
-    except _metadata.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
-        return "0+unknown"
 
 
 def schema_major(version: str) -> str:
@@ -57,7 +49,7 @@ def identity_fields() -> dict[str, Any]:
         "schema_version": schema.SCHEMA_VERSION,
         "microphones": list(schema.MICROPHONES),
         "fingers": list(schema.FINGERS),
-        "vibeact_version": vibeact_version(),
+        "vibeact_version": code_version(),
     }
 
 
