@@ -1,0 +1,170 @@
+"""Estimator training on a few seconds of generated labelled data: loss, checkpoints, resume, fine-tune,
+the recipes' LeRobot-style flags and the evaluation table."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from vibeact import schema
+from vibeact.data.dataset import open_dataset
+from vibeact.estimator.model import TactileEstimator
+from vibeact.estimator.train import (
+    OPTIMIZER_FILE,
+    STATE_FILE,
+    DatasetConfig,
+    TrainConfig,
+    cosine_factor,
+    evaluate,
+    evaluate_all,
+    quick,
+    train,
+)
+
+REPO_ID = "test/train"
+RECIPES = Path(__file__).resolve().parents[2] / "recipes"
+
+
+@pytest.fixture(scope="module")
+def labelled(tmp_path_factory, _offline_session) -> Path:
+    """Three 3-second episodes of the example session with world truth, ingested and labelled in the clone."""
+    from vibeact.clone.label import label_dataset
+    from vibeact.data.example import write_example_session
+    from vibeact.data.ingest import ingest
+
+    base = tmp_path_factory.mktemp("train")
+    raw = write_example_session(base / "raw" / "s0", seconds=3.0, episodes=3, seed=0, truth=True)
+    ingest([raw], REPO_ID, base / "dataset", progress=False)
+    report = label_dataset(open_dataset(REPO_ID, base / "dataset"), base / "labelled", progress=False)
+    return Path(report.root)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def tiny(root: Path, out: Path, **kw) -> TrainConfig:
+    cfg = dict(dataset=DatasetConfig(REPO_ID, str(root)), variant="se_sh", epochs=2, frames_per_episode=6,
+               batch_size=6, stats_windows=24, val_fraction=0.34, val_frame_stride=8, output_dir=str(out),
+               audio_cache_dir=str(out.parent / "cache"), progress=False, device="cpu")
+    cfg.update(kw)
+    return TrainConfig(**cfg)
+
+
+def test_pretrain_lowers_the_loss_and_writes_loadable_checkpoints(labelled, tmp_path):
+    # every 20th frame of the training episodes (a random offset per epoch), a high lr: a few steps suffice
+    cfg = tiny(labelled, tmp_path / "run", epochs=4, lr=3e-3, frames_per_episode=None, frame_stride=20,
+               batch_size=16, val_frame_stride=20)
+    report = train(cfg)
+    losses = [h["train_loss"] for h in report.history]
+    assert len(losses) == 4 and losses[-1] < losses[0]
+    assert [h["epoch"] for h in report.history] == [1, 2, 3, 4]
+    assert report.history[-1]["lr"] == pytest.approx(0.0, abs=1e-12)  # cosine to 0, per step
+    for folder in (report.best_dir, report.last_dir):
+        model = TactileEstimator.from_pretrained(str(folder))
+        assert model.variant == "se_sh" and model.stats.fitted
+    state = json.loads((report.last_dir / STATE_FILE).read_text())
+    assert state["epoch"] == 4 and state["scheduler"]["last_epoch"] == state["step"] > 0
+    assert 1 <= report.best_epoch <= 4 and "val_loss" in report.history[-1]
+    assert "truth_onset_f1" in report.history[-1]  # the example session has world truth
+    assert load_file(str(report.last_dir / OPTIMIZER_FILE))  # AdamW moments as safetensors
+    assert "best epoch" in report.table()
+
+
+def test_resume_repeats_an_uninterrupted_run(labelled, tmp_path):
+    full = train(tiny(labelled, tmp_path / "full"))
+    first = train(tiny(labelled, tmp_path / "cut", stop_after=1))
+    assert first.epochs_done == 1
+    assert json.loads((first.last_dir / STATE_FILE).read_text())["epoch"] == 1
+    resumed = train(tiny(labelled, tmp_path / "cut", resume=True))
+    assert [h["epoch"] for h in resumed.history] == [1, 2]
+    np.testing.assert_allclose([h["train_loss"] for h in resumed.history],
+                               [h["train_loss"] for h in full.history], rtol=1e-5)
+    a = TactileEstimator.from_pretrained(str(full.last_dir)).state_dict()
+    b = TactileEstimator.from_pretrained(str(resumed.last_dir)).state_dict()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=1e-5, atol=1e-6)
+
+
+def test_finetune_starts_from_the_checkpoint(labelled, tmp_path):
+    pre = train(tiny(labelled, tmp_path / "pre", epochs=1))
+    init = TactileEstimator.from_pretrained(str(pre.best_dir))
+    # lr 0: the fine-tuned weights are the checkpoint's (BatchNorm running statistics aside)
+    ft = train(tiny(labelled, tmp_path / "ft", stage="finetune", init_from=str(pre.best_dir), epochs=1, lr=0.0))
+    tuned = TactileEstimator.from_pretrained(str(ft.last_dir))
+    assert tuned.variant == init.variant and tuned.stats == init.stats
+    for (name, p), q in zip(init.named_parameters(), tuned.parameters(), strict=True):
+        torch.testing.assert_close(p, q, msg=name)
+    with pytest.raises(ValueError, match="init_from"):
+        train(tiny(labelled, tmp_path / "x", stage="finetune"))
+
+
+def test_joint_trains_on_both_datasets(labelled, tmp_path):
+    cfg = tiny(labelled, tmp_path / "joint", stage="joint", epochs=1,
+               finetune_dataset=DatasetConfig(REPO_ID, str(labelled)))
+    one = tiny(labelled, tmp_path / "one", epochs=1)
+    assert train(cfg).train_frames_per_epoch == 2 * train(one).train_frames_per_epoch
+
+
+def test_evaluate_scores_labels_and_truth(labelled, tmp_path):
+    ds = open_dataset(REPO_ID, labelled)
+    model = TactileEstimator("se_sh")
+    ev = evaluate_all(model, ds, [0], frame_stride=10)
+    assert ev.truth is not None and ev.frames == len(range(0, int(np.diff(ds.episode_bounds[0])[0]), 10))
+    assert len(evaluate(model, ds, [0], against="truth", frame_stride=10)) == schema.NUM_FINGERS
+    text = ev.table()
+    assert "vs labels" in text and "vs world truth" in text and "mean" in text
+
+
+def test_cosine_and_quick_preset():
+    assert cosine_factor(0, 10) == 1.0 and cosine_factor(5, 10) == pytest.approx(0.5) and cosine_factor(10, 10) == 0
+    cfg = quick(TrainConfig(epochs=7))
+    assert cfg.epochs == 7 and cfg.frames_per_episode == 16  # explicit flags win over the preset
+
+
+def _recipe(name: str):
+    spec = importlib.util.spec_from_file_location(f"recipe_{name}", RECIPES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve the config's annotations through it
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_recipes_take_lerobot_style_flags(labelled, tmp_path, capsys):
+    import draccus
+
+    train_recipe, eval_recipe = _recipe("train_estimator"), _recipe("eval_estimator")
+    flags = [f"--dataset.repo_id={REPO_ID}", f"--dataset.root={labelled}"]
+    parsed = draccus.parse(train_recipe.TrainEstimatorConfig, args=[
+        *flags, "--dataset.revision=vibeact-1.1", "--stage=finetune", "--init_from=some/ckpt", "--epochs=3",
+        "--lr=3e-5", "--batch_size=8", "--output_dir=x", "--device=cuda", "--resume=true", "--quick=true"])
+    assert (parsed.dataset.repo_id, parsed.dataset.root, parsed.dataset.revision) == (REPO_ID, str(labelled),
+                                                                                    "vibeact-1.1")
+    assert (parsed.stage, parsed.init_from, parsed.epochs, parsed.lr, parsed.batch_size, parsed.device,
+            parsed.resume, parsed.quick) == ("finetune", "some/ckpt", 3, 3e-5, 8, "cuda", True, True)
+    assert draccus.parse(train_recipe.TrainEstimatorConfig, args=[]).epochs == 100  # the paper's default
+
+    out = tmp_path / "recipe"
+    argv = ["--stage=pretrain", *flags, "--quick=true", "--epochs=2", "--frames_per_episode=4", "--batch_size=4",
+            "--stats_windows=12", "--val_fraction=0.34", "--variant=se_sh", f"--output_dir={out}", "--device=cpu",
+            "--progress=false", "--lr=1e-3"]
+    first = train_recipe.main([*argv, "--stop_after=1"])
+    assert first.epochs_done == 1 and (out / "best" / "config.json").exists()
+    again = train_recipe.main([*argv, "--resume=true"])
+    assert [h["epoch"] for h in again.history] == [1, 2]  # continued from the saved epoch
+    ev = eval_recipe.main([f"--checkpoint={out / 'best'}", *flags, "--episodes=all", "--frame_stride=10",
+                           "--device=cpu", f"--audio_cache_dir={tmp_path / 'cache'}"])
+    assert ev.frames > 0
+    text = capsys.readouterr().out
+    assert "vs labels" in text and "vs world truth" in text and "index" in text and "thumb" in text

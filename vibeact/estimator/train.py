@@ -1,0 +1,522 @@
+"""Training and evaluation of the tactile estimator: pretrain, fine-tune and joint training.
+
+Stages (``TrainConfig.stage``)
+
+``"pretrain"``  one dataset (the fixed-object set), from scratch, lr 3e-4
+``"finetune"``  from the ``init_from`` checkpoint (weights and feature statistics), lr 3e-5
+``"joint"``     ``dataset`` and ``finetune_dataset`` together, from scratch, lr 3e-4
+
+Everything else follows the paper (``docs``/DESIGN.md): AdamW, cosine decay of the learning rate per optimizer
+step to 0 over all epochs, 100 epochs, threshold 0.5, :class:`~vibeact.estimator.losses.TactileLoss`.
+
+Data
+    Episodes are split into train / validation with :func:`~vibeact.data.training.split_episodes` (no
+    episode in both). Samples come from :class:`~vibeact.data.training.AudioWindowDataset` over datasets
+    opened with a decoded-audio cache (``audio_cache_dir``). **Frame subsampling**: a full epoch is one sample
+    per frame, about 20 samples/s for the full model on a 2-core CPU (a few hundred on a GPU), so CPU runs use
+    ``frames_per_episode`` (a fresh random draw of that many frames of each training episode every epoch) or
+    ``frame_stride`` (every k-th frame, with a random offset per episode and epoch). Validation uses
+    ``val_frame_stride`` (every k-th frame of each validation episode, in order; onset events are then
+    matched on the subsampled series, so ±1 frame means ±k frames of the dataset).
+
+Normalisation
+    :class:`~vibeact.audio.features.FeatureStats` are computed from ``stats_windows`` random windows of the
+    training split and stored in the model (its checkpoint config). Fine-tuning keeps the checkpoint's
+    statistics (``refit_stats=True`` recomputes them on the fine-tune set).
+
+Checkpoints (``output_dir``)
+    ``best/``  ``save_pretrained`` of the epoch with the highest validation score
+               ``mean onset F1 + mean slip F1`` (vs labels, per finger means; ties: the earlier epoch)
+    ``last/``  ``save_pretrained`` of the last finished epoch, plus ``training_state.json`` (epoch, step,
+               scheduler state, optimizer hyper-parameters, history, best score) and
+               ``optimizer.safetensors`` (the AdamW moments). No pickle anywhere: ``resume=True`` reads
+               these two files and continues with the next epoch (and starts afresh when ``last/`` holds
+               no training state; the run's other settings come from the command line, not the state).
+
+Determinism
+    The batch order of epoch ``k`` depends only on ``(seed, k)`` and the dropout RNG is re-seeded from
+    ``(seed, k)`` at the start of every epoch, so a resumed run repeats an uninterrupted one (on the same
+    device and thread count).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vibeact import schema, tactile
+from vibeact.audio.features import FeatureStats, compute_feature_stats
+from vibeact.data.dataset import VibeactDataset, open_dataset
+from vibeact.data.training import AudioWindowDataset, split_episodes
+from vibeact.errors import VibeactDataError
+from vibeact.estimator.losses import TactileLoss
+from vibeact.estimator.model import VARIANTS, TactileEstimator
+from vibeact.metrics import FingerScores, score_table
+
+STAGES = ("pretrain", "finetune", "joint")
+#: The paper's learning rates per stage.
+DEFAULT_LR = {"pretrain": 3e-4, "finetune": 3e-5, "joint": 3e-4}
+STATE_FILE = "training_state.json"
+OPTIMIZER_FILE = "optimizer.safetensors"
+LABEL_SAMPLE_KEYS = (schema.LABEL_ONSET_KEY, schema.LABEL_SLIP_KEY, schema.LABEL_SLIP_SPEED_KEY)
+
+
+@dataclass
+class DatasetConfig:
+    """Where a dataset lives (LeRobot's ``--dataset.repo_id / .root / .revision``)."""
+
+    repo_id: str = ""
+    root: str | None = None
+    revision: str | None = None
+
+
+@dataclass
+class TrainConfig:
+    """One estimator training run (defaults: the paper's)."""
+
+    #: pretrain | finetune | joint
+    stage: str = "pretrain"
+    #: the training set (pretrain: fixed-object set; finetune: the fine-tune set; joint: the pretraining set)
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    #: joint only: the fine-tune set trained together with ``dataset``
+    finetune_dataset: DatasetConfig | None = None
+    #: finetune: checkpoint folder or Hub id to start from
+    init_from: str | None = None
+    #: ie_ih (the paper's model) | se_ih | se_sh; ignored by finetune (the checkpoint's variant)
+    variant: str = "ie_ih"
+    epochs: int = 100
+    #: None: the stage's default (3e-4 pretrain / joint, 3e-5 finetune)
+    lr: float | None = None
+    weight_decay: float = 0.01
+    batch_size: int = 64
+    val_fraction: float = 0.1
+    #: training frames drawn per episode and epoch (None: all, subject to frame_stride); CPU runs need this
+    frames_per_episode: int | None = None
+    #: every k-th training frame (random offset per episode and epoch)
+    frame_stride: int = 1
+    #: every k-th validation frame
+    val_frame_stride: int = 1
+    #: validate every n epochs (and always after the last)
+    val_every: int = 1
+    #: windows of the training split used for the feature statistics
+    stats_windows: int = 2048
+    #: finetune: recompute the feature statistics on the fine-tune set instead of keeping the checkpoint's
+    refit_stats: bool = False
+    threshold: float = 0.5
+    onset_tolerance: int = 1
+    output_dir: str = "outputs/estimator/train"
+    #: decoded-audio cache (None: <output_dir>/../audio_cache)
+    audio_cache_dir: str | None = None
+    #: auto (cuda when available) | cpu | cuda | cuda:N
+    device: str = "auto"
+    resume: bool = False
+    #: stop after this many epochs in this call (time-sliced jobs; resume=True continues the schedule)
+    stop_after: int | None = None
+    seed: int = 0
+    progress: bool = True
+
+
+@dataclass
+class TrainReport:
+    """What a training run did."""
+
+    output_dir: Path
+    best_dir: Path
+    last_dir: Path
+    epochs_done: int
+    best_epoch: int
+    best_score: float
+    history: list[dict]
+    train_frames_per_epoch: int
+    val_frames: int
+    samples_per_s: float
+
+    def table(self) -> str:
+        head = f"{'epoch':>5} {'lr':>9} {'train loss':>10} {'val loss':>9} {'onset F1':>9} {'slip F1':>8} " \
+               f"{'MAE mm/s':>9} {'samples/s':>9}"
+        rows = [head, "-" * len(head)]
+        for h in self.history:
+            val = (f"{h['val_loss']:9.4f} {h['onset_f1']:9.3f} {h['slip_f1']:8.3f} {h['slip_mae_mm_s']:9.2f}"
+                   if "val_loss" in h else f"{'':>9} {'':>9} {'':>8} {'':>9}")
+            rows.append(f"{h['epoch']:>5} {h['lr']:9.2e} {h['train_loss']:10.4f} {val} {h['samples_per_s']:9.1f}")
+        rows.append(f"best epoch {self.best_epoch} (score {self.best_score:.3f} = mean onset F1 + mean slip F1); "
+                    f"{self.train_frames_per_epoch} training frames/epoch, {self.val_frames} validation frames")
+        return "\n".join(rows)
+
+
+# ── helpers ────────────────────────────────────────────────────────────────────────────────────────────
+
+
+def resolve_device(device: str) -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def default_cache_dir(output_dir: str | Path) -> Path:
+    return Path(output_dir).resolve().parent / "audio_cache"
+
+
+def open_config_dataset(cfg: DatasetConfig, audio_cache_dir: str | Path | None) -> VibeactDataset:
+    ds = open_dataset(cfg.repo_id, cfg.root, cfg.revision, audio_cache_dir=audio_cache_dir)
+    if not ds.has_labels:
+        raise VibeactDataError("dataset has no labels", file=ds.root, field=schema.LABEL_ONSET_KEY,
+                               expected="a labelled dataset (vibeact label)")
+    return ds
+
+
+def label_params(ds: VibeactDataset) -> tactile.TactileParams:
+    """The tactile parameters of the dataset's last labelling run (defaults if it has none)."""
+    for entry in reversed(ds.meta.history):
+        if entry.get("op") == "label":
+            return tactile.TactileParams(**entry["params"]["tactile"])
+    return tactile.TactileParams()
+
+
+def cosine_factor(step: int, total: int) -> float:
+    """Cosine decay from 1 to 0 over ``total`` steps."""
+    return 0.5 * (1.0 + math.cos(math.pi * min(step, total) / max(1, total)))
+
+
+def _epoch_rng(seed: int, epoch: int) -> np.random.Generator:
+    return np.random.default_rng([seed, epoch])
+
+
+class _Source:
+    """Training frames of one dataset's chosen episodes."""
+
+    def __init__(self, ds: VibeactDataset, episodes: Sequence[int], keys: Sequence[str]) -> None:
+        self.ds = ds
+        self.windows = AudioWindowDataset(ds, episodes, keys=keys)
+
+    def frames(self, rng: np.random.Generator, per_episode: int | None, stride: int) -> np.ndarray:
+        out = []
+        for a, b in zip(self.windows.episode_from, self.windows.episode_to, strict=True):
+            idx = np.arange(a, b)
+            if stride > 1:
+                idx = idx[int(rng.integers(stride))::stride]
+            if per_episode is not None and per_episode < len(idx):
+                idx = np.sort(rng.choice(idx, per_episode, replace=False))
+            out.append(idx)
+        return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
+
+
+def _batches(sources: list[_Source], order: list[tuple[int, int]], batch_size: int):
+    for start in range(0, len(order), batch_size):
+        chunk = order[start:start + batch_size]
+        samples: list[dict] = []
+        for s, src in enumerate(sources):
+            idx = [i for k, i in chunk if k == s]
+            if idx:
+                samples += src.windows.__getitems__(idx)
+        yield torch.utils.data.default_collate(samples)
+
+
+def _epoch_order(sources: list[_Source], cfg: TrainConfig, epoch: int) -> list[tuple[int, int]]:
+    rng = _epoch_rng(cfg.seed, epoch)
+    order = [(s, int(i)) for s, src in enumerate(sources)
+             for i in src.frames(rng, cfg.frames_per_episode, cfg.frame_stride)]
+    perm = rng.permutation(len(order))
+    return [order[i] for i in perm]
+
+
+def _to(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+# ── evaluation ─────────────────────────────────────────────────────────────────────────────────────────
+
+
+@dataclass
+class Evaluation:
+    """Scores of an estimator on some episodes: vs the labels and (synthetic datasets) vs the world truth."""
+
+    labels: list[FingerScores]
+    truth: list[FingerScores] | None
+    loss: float
+    frames: int
+    frame_stride: int = 1
+
+    @staticmethod
+    def means(scores: list[FingerScores]) -> dict[str, float]:
+        mae = [s.slip_mae_mm_s for s in scores if s.slipping_frames]
+        return {"onset_f1": float(np.mean([s.onset_f1 for s in scores])),
+                "slip_f1": float(np.mean([s.slip_f1 for s in scores])),
+                "slip_mae_mm_s": float(np.mean(mae)) if mae else float("nan")}
+
+    def score(self) -> float:
+        """The checkpoint-selection score: mean onset F1 + mean slip F1 vs labels."""
+        m = self.means(self.labels)
+        return m["onset_f1"] + m["slip_f1"]
+
+    def table(self, title: str = "") -> str:
+        what = f"{self.frames} frames" + (f", every {self.frame_stride}th frame" if self.frame_stride > 1 else "")
+        text = score_table(self.labels, f"{title}vs labels ({what}; onset F1 ±1 frame; MAE over slipping frames)")
+        if self.truth is not None:
+            text += "\n\n" + score_table(self.truth, f"{title}vs world truth ({what})")
+        return text
+
+
+@torch.no_grad()
+def evaluate_all(
+    model: TactileEstimator,
+    dataset: VibeactDataset,
+    episodes: Sequence[int] | None = None,
+    *,
+    frame_stride: int = 1,
+    batch_size: int = 64,
+    device: str | torch.device = "cpu",
+    threshold: float = 0.5,
+    tolerance: int = 1,
+    progress: bool = False,
+) -> Evaluation:
+    """Predict every ``frame_stride``-th frame of each episode and score it against labels and truth.
+
+    Predictions follow :meth:`TactileEstimator.predict` (``b``, ``e`` above ``threshold``); the slip speed
+    scored is the magnitude head clipped to ``[0, m_max]`` on the reference's slipping frames. The truth goes
+    through :func:`vibeact.tactile.legacy_vector` with the label run's tactile parameters (as
+    :mod:`vibeact.clone.quality` does).
+    """
+    device = torch.device(device)
+    episodes = list(range(dataset.num_episodes)) if episodes is None else list(episodes)
+    has_truth = all(k in dataset.features for k in schema.TRUTH_KEYS)
+    keys = (*LABEL_SAMPLE_KEYS, *(schema.TRUTH_KEYS if has_truth else ()))
+    windows = AudioWindowDataset(dataset, episodes, keys=keys)
+    params = label_params(dataset)
+    loss_fn = TactileLoss()
+    labels = [FingerScores() for _ in schema.FINGERS]
+    truth = [FingerScores() for _ in schema.FINGERS] if has_truth else None
+    was_training = model.training
+    model.eval()
+    loss_sum, frames = 0.0, 0
+    it = list(zip(episodes, windows.episode_from, windows.episode_to, strict=True))
+    if progress:
+        from tqdm.auto import tqdm
+
+        it = tqdm(it, desc="evaluate", unit="episode", leave=False)
+    try:
+        for ep, a, b in it:
+            idx = np.arange(a, b)[::max(1, frame_stride)]
+            preds: dict[str, list] = {"onset": [], "slip": [], "speed": []}
+            refs: dict[str, list] = {k: [] for k in keys}
+            for start in range(0, len(idx), batch_size):
+                batch = _to(torch.utils.data.default_collate(windows.__getitems__(idx[start:start + batch_size])),
+                            device)
+                out = model(batch[schema.AUDIO_KEY], batch[schema.AUDIO_PAD_KEY])
+                loss_sum += float(loss_fn(out, batch)["loss"]) * len(batch[schema.AUDIO_KEY])
+                preds["onset"].append((torch.sigmoid(out["onset_logit"]) > threshold).float().cpu().numpy())
+                preds["slip"].append((torch.sigmoid(out["slip_logit"]) > threshold).float().cpu().numpy())
+                preds["speed"].append(out["magnitude"].clamp(0.0, model.m_max).cpu().numpy())
+                for k in keys:
+                    refs[k].append(batch[k].cpu().numpy())
+            frames += len(idx)
+            p = {k: np.concatenate(v) for k, v in preds.items()}
+            r = {k: np.concatenate(v) for k, v in refs.items()}
+            for f in range(schema.NUM_FINGERS):
+                labels[f].add(r[schema.LABEL_ONSET_KEY][:, f], p["onset"][:, f], r[schema.LABEL_SLIP_KEY][:, f],
+                              p["slip"][:, f], r[schema.LABEL_SLIP_SPEED_KEY][:, f], p["speed"][:, f], tolerance)
+            if truth is not None:
+                # truth rules at the dataset rate over the whole episode, then the same frames
+                full = dataset.columns([schema.TRUTH_CONTACT_KEY, schema.TRUTH_SLIP_SPEED_KEY], [ep])
+                z = tactile.legacy_vector(full[schema.TRUTH_CONTACT_KEY] > 0.5, full[schema.TRUTH_SLIP_SPEED_KEY],
+                                          dataset.fps, params)[::max(1, frame_stride)]
+                speed = full[schema.TRUTH_SLIP_SPEED_KEY][::max(1, frame_stride)]
+                for f in range(schema.NUM_FINGERS):
+                    truth[f].add(z[:, 3 * f + 2], p["onset"][:, f], z[:, 3 * f], p["slip"][:, f], speed[:, f],
+                                 p["speed"][:, f], tolerance)
+    finally:
+        model.train(was_training)
+    return Evaluation(labels, truth, loss_sum / max(1, frames), frames, max(1, frame_stride))
+
+
+def evaluate(model: TactileEstimator, dataset: VibeactDataset, episodes: Sequence[int] | None = None, *,
+             against: str = "labels", **kwargs) -> list[FingerScores]:
+    """Per-finger scores against ``"labels"`` or ``"truth"`` (see :func:`evaluate_all` for the options)."""
+    ev = evaluate_all(model, dataset, episodes, **kwargs)
+    if against == "labels":
+        return ev.labels
+    if against == "truth":
+        if ev.truth is None:
+            raise VibeactDataError("dataset has no world truth", file=dataset.root, field=schema.TRUTH_CONTACT_KEY,
+                                   expected="a dataset of the synthetic rig")
+        return ev.truth
+    raise ValueError(f"against={against!r}: expected 'labels' or 'truth'")
+
+
+# ── training state (no pickle) ─────────────────────────────────────────────────────────────────────────
+
+
+def save_training_state(folder: Path, optimizer: torch.optim.Optimizer, scheduler, state: dict) -> None:
+    from safetensors.torch import save_file
+
+    opt = optimizer.state_dict()
+    tensors = {f"{i}.{k}": v.detach().cpu().contiguous() for i, s in opt["state"].items()
+               for k, v in s.items() if isinstance(v, torch.Tensor)}
+    save_file(tensors, str(folder / OPTIMIZER_FILE))
+    sched = {k: v for k, v in scheduler.state_dict().items() if k != "lr_lambdas"}
+    body = {**state, "param_groups": opt["param_groups"], "scheduler": sched}
+    (folder / STATE_FILE).write_text(json.dumps(body, indent=2, default=float) + "\n")
+
+
+def load_training_state(folder: Path, optimizer: torch.optim.Optimizer, scheduler) -> dict:
+    from safetensors.torch import load_file
+
+    path = folder / STATE_FILE
+    try:
+        body = json.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise VibeactDataError("nothing to resume", file=path, field="training_state",
+                               expected="a run's last/ folder (train without --resume first)") from exc
+    tensors = load_file(str(folder / OPTIMIZER_FILE))
+    state: dict[int, dict] = {}
+    for name, value in tensors.items():
+        i, k = name.split(".", 1)
+        state.setdefault(int(i), {})[k] = value
+    optimizer.load_state_dict({"state": state, "param_groups": body.pop("param_groups")})
+    sched = body.pop("scheduler")
+    scheduler.load_state_dict({**sched, "lr_lambdas": [None] * len(optimizer.param_groups)})
+    return body
+
+
+# ── training ───────────────────────────────────────────────────────────────────────────────────────────
+
+
+def _fit_stats(sources: list[_Source], cfg: TrainConfig) -> FeatureStats:
+    rng = np.random.default_rng([cfg.seed, 10_000])
+    order = [(s, int(i)) for s, src in enumerate(sources) for i in range(len(src.windows))]
+    pick = rng.permutation(len(order))[:cfg.stats_windows]
+    chosen = [order[i] for i in sorted(pick)]
+    return compute_feature_stats(_batches(sources, chosen, cfg.batch_size), progress=cfg.progress,
+                                 max_batches=None)
+
+
+def train(cfg: TrainConfig) -> TrainReport:
+    """Run one training stage (see the module docstring); returns the report, checkpoints under ``output_dir``."""
+    if cfg.stage not in STAGES:
+        raise ValueError(f"stage {cfg.stage!r}: expected one of {STAGES}")
+    if cfg.variant not in VARIANTS:
+        raise ValueError(f"variant {cfg.variant!r}: expected one of {VARIANTS}")
+    if cfg.stage == "finetune" and not cfg.init_from:
+        raise ValueError("stage finetune needs init_from (a checkpoint folder or Hub id)")
+    if cfg.stage == "joint" and cfg.finetune_dataset is None:
+        raise ValueError("stage joint needs finetune_dataset (trained together with dataset)")
+    device = resolve_device(cfg.device)
+    out = Path(cfg.output_dir)
+    best_dir, last_dir = out / "best", out / "last"
+    out.mkdir(parents=True, exist_ok=True)
+    cache = cfg.audio_cache_dir or default_cache_dir(out)
+    torch.manual_seed(cfg.seed)
+
+    # data: episode-level splits of every training dataset
+    specs = [cfg.dataset] + ([cfg.finetune_dataset] if cfg.stage == "joint" else [])
+    datasets = [open_config_dataset(d, cache) for d in specs]
+    splits = [split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed) for ds in datasets]
+    sources = [_Source(ds, tr, LABEL_SAMPLE_KEYS) for ds, (tr, _) in zip(datasets, splits, strict=True)]
+    # validation: the last dataset's held-out episodes (the fine-tune set in joint training)
+    val_ds, val_eps = datasets[-1], splits[-1][1]
+
+    # model
+    resuming = cfg.resume and (last_dir / STATE_FILE).exists()
+    if resuming:
+        model = TactileEstimator.from_pretrained(str(last_dir))
+    elif cfg.stage == "finetune":
+        model = TactileEstimator.from_pretrained(cfg.init_from)
+        if cfg.refit_stats:
+            model.set_feature_stats(_fit_stats(sources, cfg))
+    else:
+        model = TactileEstimator(cfg.variant)
+        model.set_feature_stats(_fit_stats(sources, cfg))
+    for ds in datasets:
+        model.check_compatible(ds)
+    model.to(device).train()
+
+    # optimizer and per-step cosine schedule
+    lr = cfg.lr if cfg.lr is not None else DEFAULT_LR[cfg.stage]
+    steps_per_epoch = math.ceil(len(_epoch_order(sources, cfg, 0)) / cfg.batch_size)
+    total_steps = steps_per_epoch * cfg.epochs
+    optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=cfg.weight_decay)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: cosine_factor(step, total_steps))
+    loss_fn = TactileLoss()
+    start_epoch, history, best_score, best_epoch = 0, [], -math.inf, -1
+    if resuming:
+        st = load_training_state(last_dir, optimizer, scheduler)
+        start_epoch, history = int(st["epoch"]), list(st["history"])
+        best_score, best_epoch = float(st["best_score"]), int(st["best_epoch"])
+
+    from tqdm.auto import tqdm
+
+    samples_done, train_seconds, val_frames = 0, 0.0, 0
+    end_epoch = cfg.epochs if cfg.stop_after is None else min(cfg.epochs, start_epoch + cfg.stop_after)
+    for epoch in range(start_epoch, end_epoch):
+        torch.manual_seed(cfg.seed * 100_003 + epoch)
+        order = _epoch_order(sources, cfg, epoch)
+        t0 = time.perf_counter()
+        loss_sum, n = 0.0, 0
+        bar = tqdm(_batches(sources, order, cfg.batch_size), total=math.ceil(len(order) / cfg.batch_size),
+                   desc=f"{cfg.stage} epoch {epoch + 1}/{cfg.epochs}", disable=not cfg.progress, leave=False)
+        for batch in bar:
+            batch = _to(batch, device)
+            loss = loss_fn(model(batch[schema.AUDIO_KEY], batch[schema.AUDIO_PAD_KEY]), batch)["loss"]
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            scheduler.step()
+            b = len(batch[schema.AUDIO_KEY])
+            loss_sum, n = loss_sum + float(loss.detach()) * b, n + b
+            bar.set_postfix(loss=f"{float(loss.detach()):.4f}", lr=f"{scheduler.get_last_lr()[0]:.2e}")
+        dt = time.perf_counter() - t0
+        samples_done, train_seconds = samples_done + n, train_seconds + dt
+        row = {"epoch": epoch + 1, "lr": float(scheduler.get_last_lr()[0]), "train_loss": loss_sum / max(1, n),
+               "train_frames": n, "seconds": dt, "samples_per_s": n / max(dt, 1e-9)}
+        if val_eps and ((epoch + 1) % cfg.val_every == 0 or epoch + 1 == cfg.epochs):
+            ev = evaluate_all(model, val_ds, val_eps, frame_stride=cfg.val_frame_stride, batch_size=cfg.batch_size,
+                              device=device, threshold=cfg.threshold, tolerance=cfg.onset_tolerance,
+                              progress=cfg.progress)
+            val_frames = ev.frames
+            row.update({"val_loss": ev.loss, **ev.means(ev.labels), "score": ev.score()})
+            if ev.truth is not None:
+                row.update({f"truth_{k}": v for k, v in ev.means(ev.truth).items()})
+            if ev.score() > best_score or best_epoch < 0:
+                best_score, best_epoch = ev.score(), epoch + 1
+                model.save_pretrained(best_dir)
+        elif not val_eps:
+            best_epoch, best_score = epoch + 1, float("nan")  # no validation split: best = last
+            model.save_pretrained(best_dir)
+        history.append(row)
+        if cfg.progress:
+            msg = f"epoch {epoch + 1}: train loss {row['train_loss']:.4f}"
+            if "val_loss" in row:
+                msg += (f", val loss {row['val_loss']:.4f}, onset F1 {row['onset_f1']:.3f}, slip F1 "
+                        f"{row['slip_f1']:.3f}, MAE {row['slip_mae_mm_s']:.2f} mm/s")
+            tqdm.write(msg)
+        model.save_pretrained(last_dir)
+        save_training_state(last_dir, optimizer, scheduler, {
+            "epoch": epoch + 1, "step": int(scheduler.last_epoch), "stage": cfg.stage, "history": history,
+            "best_score": best_score, "best_epoch": best_epoch, "config": asdict(cfg)})
+    return TrainReport(out, best_dir, last_dir, len(history), best_epoch, best_score, history,
+                       len(_epoch_order(sources, cfg, 0)), val_frames,
+                       samples_done / train_seconds if train_seconds else float("nan"))
+
+
+#: The minute-scale preset of ``--quick`` (applied to the fields still at their defaults).
+QUICK = {"epochs": 2, "frames_per_episode": 16, "batch_size": 16, "stats_windows": 128, "val_frame_stride": 10}
+
+
+def quick(cfg, preset: dict | None = None):
+    """Apply the ``--quick`` preset to ``cfg`` where a field still holds its class default; returns ``cfg``.
+
+    The preset (2 epochs, 16 frames per episode, batch 16, 128 windows of statistics, every 10th validation
+    frame) is a smoke test of the whole pipeline in about a minute on a CPU, not a result.
+    """
+    defaults = type(cfg)()
+    for name, value in (QUICK if preset is None else preset).items():
+        if hasattr(cfg, name) and getattr(cfg, name) == getattr(defaults, name):
+            setattr(cfg, name, value)
+    return cfg
