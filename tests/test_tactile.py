@@ -117,3 +117,9 @@ def test_observation_masks():
         tactile.observation_mask("everything")
     with pytest.raises(ValueError):
         tactile.TactileStream("fancy")
+
+
+def test_public_slip_smoother_equals_batch():
+    v = np.abs(np.random.default_rng(3).normal(0.01, 0.02, (120, 4)))
+    sm = tactile.SlipSmoother(schema.CONTROL_HZ)
+    np.testing.assert_array_equal(np.stack([sm.step(x) for x in v]), tactile.smooth_slip(v, schema.CONTROL_HZ))

@@ -288,6 +288,25 @@ def smooth_slip(slip_speed, rate_hz: float, params: TactileParams = DEFAULT_PARA
     return out
 
 
+class SlipSmoother:
+    """The 4-stage causal smoother on its own, one step at a time for all four fingers (deployment:
+    smoothing an estimator's slip-speed output). Equals :func:`smooth_slip` over the same sequence."""
+
+    def __init__(self, rate_hz: float = schema.CONTROL_HZ, params: TactileParams = DEFAULT_PARAMS) -> None:
+        self.rate_hz, self.params = rate_hz, params
+        self.reset()
+
+    def reset(self) -> None:
+        p, f = self.params, self.rate_hz
+        args = (p.smoother_cap, steps_for(p.smoother_fill_s, f), steps_for(p.smoother_median_s, f),
+                alpha_at(p.smoother_alpha, f, p.reference_hz))
+        self._fingers = [_Smoother(*args) for _ in range(schema.NUM_FINGERS)]
+
+    def step(self, slip_speed) -> np.ndarray:
+        """Per-finger slip speeds (4,) [m/s] → smoothed (4,)."""
+        return np.array([sm.step(float(v)) for sm, v in zip(self._fingers, slip_speed, strict=True)])
+
+
 def observation_mask(variant: str) -> np.ndarray:
     """Boolean (12,) mask of the tactile components a policy observation variant keeps."""
     if variant not in OBSERVATION_VARIANTS:

@@ -1,0 +1,232 @@
+"""Estimator benchmark: streaming control-step latency (one core) against the naive batch forward, and training
+throughput.
+
+Run ``.venv/bin/python benchmarks/estimator.py`` (``--quick`` for a short run, ``--compile`` to also try
+``torch.compile`` on the batch model, which needs a C++ compiler and takes a while). A randomly initialised
+``ie_ih`` model (four full finger subnetworks) with feature statistics fitted on synthetic audio; no checkpoint.
+
+Latency rows (batch 1, all four fingers, including log-mel): the process is pinned to one CPU with
+``os.sched_setaffinity`` and ``torch.set_num_threads(1)``. A streaming step is ``push`` of the 15 ms of audio
+that arrived since the previous step (720 samples) followed by ``step()``; "features" is the time spent in
+log-mel frames (final ones in ``push``, tentative ones in ``step``) and amplitude scalars, "network" the rest.
+The baseline rows run ``TactileEstimator`` on the 200 ms window ending at each step (what a straightforward
+deployment loop does), in the same run. Training throughput: forward + backward + AdamW step at batch 64 with
+:class:`~vibeact.estimator.losses.TactileLoss`, using all CPUs of this machine (threads as torch sets them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from vibeact import schema  # noqa: E402
+from vibeact.audio.features import compute_feature_stats  # noqa: E402
+from vibeact.estimator import TactileEstimator, TactileLoss  # noqa: E402
+from vibeact.estimator.streaming import StreamingEstimator, bf16_matmul_is_fast  # noqa: E402
+
+STEP = round(schema.AUDIO_SAMPLE_RATE * schema.CONTROL_DT)  # 720 samples per control step
+WINDOW = schema.AUDIO_WINDOW_SAMPLES
+
+
+def synthetic_audio(seconds: float, seed: int = 0) -> np.ndarray:
+    """(samples, 8) float32: noise bursts with slowly varying level per microphone plus a tone."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * schema.AUDIO_SAMPLE_RATE)
+    t = np.arange(n) / schema.AUDIO_SAMPLE_RATE
+    env = (0.5 + 0.5 * np.sin(2 * np.pi * 1.3 * t + rng.uniform(0, 6, (schema.NUM_MICROPHONES, 1)))) ** 3
+    x = rng.standard_normal((schema.NUM_MICROPHONES, n)) * 0.02 * env + 0.005 * np.sin(2 * np.pi * 3000 * t)
+    return x.T.astype(np.float32)
+
+
+def make_model(audio: np.ndarray) -> TactileEstimator:
+    torch.manual_seed(0)
+    model = TactileEstimator("ie_ih").eval()
+    wins = torch.stack([torch.from_numpy(audio[s - WINDOW:s].T.copy()) for s in range(WINDOW, len(audio), 4000)])
+    model.set_feature_stats(compute_feature_stats([wins]))
+    return model
+
+
+def stats(ts: list[float]) -> tuple[float, float]:
+    a = np.asarray(ts) * 1e3
+    return float(np.median(a)), float(np.percentile(a, 99))
+
+
+def time_streaming(model, audio, warmup: int, **kwargs) -> dict:
+    se = StreamingEstimator(model, **kwargs)
+    feat = [0.0]
+
+    def timed(fn):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                feat[0] += time.perf_counter() - t0
+        return wrapper
+
+    se._logmel = timed(se._logmel)
+    se._frame_audio = timed(se._frame_audio)
+    se._amplitude = timed(se._amplitude)
+    total, features = [], []
+    for i in range(len(audio) // STEP):
+        block = audio[i * STEP:(i + 1) * STEP]
+        feat[0] = 0.0
+        t0 = time.perf_counter()
+        se.push(block)
+        se.step()
+        dt = time.perf_counter() - t0
+        if i >= warmup:
+            total.append(dt)
+            features.append(feat[0])
+    return {"total": stats(total), "features": stats(features),
+            "network": stats([a - b for a, b in zip(total, features, strict=True)]), "precision": se.precision}
+
+
+def time_batch(fn, audio, warmup: int, steps: int | None = None) -> tuple[float, float]:
+    padded = np.concatenate([np.zeros((WINDOW, audio.shape[1]), np.float32), audio])
+    ts = []
+    n = len(audio) // STEP if steps is None else steps
+    for i in range(n):
+        s = (i + 1) * STEP + WINDOW
+        x = torch.from_numpy(padded[s - WINDOW:s].T.copy()).unsqueeze(0)
+        t0 = time.perf_counter()
+        fn(x)
+        if i >= warmup:
+            ts.append(time.perf_counter() - t0)
+    return stats(ts)
+
+
+def fold_bn_model(model: TactileEstimator) -> TactileEstimator:
+    """A copy of the model with eval BatchNorm folded into the preceding convs (torch's fusion utility)."""
+    import copy
+
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    m = copy.deepcopy(model).eval()
+    for enc in m.encoders:
+        for block in enc.conv:
+            block[0] = fuse_conv_bn_eval(block[0], block[1])
+            block[1] = torch.nn.Identity()
+        for j in range(0, len(enc.temporal), 3):
+            enc.temporal[j] = fuse_conv_bn_eval(enc.temporal[j], enc.temporal[j + 1])
+            enc.temporal[j + 1] = torch.nn.Identity()
+    return m
+
+
+def training_throughput(model: TactileEstimator, batches: int) -> float:
+    torch.set_num_threads(len(os.sched_getaffinity(0)))
+    model = TactileEstimator("ie_ih", stats=model.stats).train()
+    loss_fn = TactileLoss()
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-4)
+    g = torch.Generator().manual_seed(0)
+    audio = torch.randn(64, schema.NUM_MICROPHONES, WINDOW, generator=g) * 0.02
+    batch = {schema.LABEL_ONSET_KEY: (torch.rand(64, 4, generator=g) < 0.1).float(),
+             schema.LABEL_SLIP_KEY: (torch.rand(64, 4, generator=g) < 0.3).float(),
+             schema.LABEL_SLIP_SPEED_KEY: torch.rand(64, 4, generator=g) * 0.03}
+    ts = []
+    for i in range(batches + 1):
+        t0 = time.perf_counter()
+        loss = loss_fn(model(audio), batch)["loss"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if i:
+            ts.append(time.perf_counter() - t0)
+    return 64 / float(np.median(ts))
+
+
+def main() -> None:
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="short run")
+    ap.add_argument("--compile", action="store_true", help="also time torch.compile of the batch model")
+    args = ap.parse_args()
+    seconds = 2.0 if args.quick else 6.0
+    warmup = 20
+    all_cpus = os.sched_getaffinity(0)
+    cpu = sorted(all_cpus)[0]
+    audio = synthetic_audio(seconds)
+    model = make_model(audio)
+    os.sched_setaffinity(0, {cpu})
+    torch.set_num_threads(1)
+
+    rows: list[tuple[str, tuple[float, float], str]] = []
+    with torch.inference_mode():
+        naive = time_batch(lambda x: model.predict(x), audio, warmup)
+    rows.append(("naive: TactileEstimator.predict, 200 ms window", naive, "baseline"))
+    with torch.inference_mode():
+        rows.append(("  its log-mel + amplitude only (model.features)",
+                     time_batch(lambda x: model.features(x), audio, warmup), ""))
+        folded = fold_bn_model(model)
+        rows.append(("naive + BN folded into convs", time_batch(lambda x: folded(x), audio, warmup), ""))
+        qmodel = torch.ao.quantization.quantize_dynamic(fold_bn_model(model), {torch.nn.Linear}, dtype=torch.qint8)
+        rows.append(("naive + BN folded + int8 dynamic Linear", time_batch(lambda x: qmodel(x), audio, warmup), ""))
+        try:
+            traced = torch.jit.freeze(torch.jit.trace(fold_bn_model(model),
+                                                      torch.zeros(1, 8, WINDOW), strict=False).eval())
+            rows.append(("naive + BN folded + torch.jit trace/freeze",
+                         time_batch(lambda x: traced(x), audio, warmup), ""))
+        except Exception as err:  # noqa: BLE001 - report, don't fail the benchmark
+            rows.append((f"torch.jit: failed ({type(err).__name__})", (float("nan"), float("nan")), ""))
+        if args.compile:
+            try:
+                t0 = time.perf_counter()
+                compiled = torch.compile(fold_bn_model(model))
+                compiled(torch.zeros(1, 8, WINDOW))
+                note = f"compile {time.perf_counter() - t0:.0f} s"
+                rows.append(("naive + BN folded + torch.compile", time_batch(lambda x: compiled(x), audio, warmup),
+                             note))
+            except Exception as err:  # noqa: BLE001
+                rows.append((f"torch.compile: failed ({type(err).__name__})", (float("nan"), float("nan")), ""))
+
+    stream_rows = []
+    for label, kw in [("streaming, full recompute each step, float32",
+                       dict(incremental=False, precision="float32")),
+                      ("streaming, incremental, float32", dict(precision="float32")),
+                      ("streaming, full recompute each step, bfloat16", dict(incremental=False,
+                                                                            precision="bfloat16")),
+                      ("streaming, incremental, bfloat16", dict(precision="bfloat16")),
+                      ("streaming, incremental, bfloat16, stream left edge", dict(precision="bfloat16",
+                                                                                  left_edge="stream"))]:
+        if kw["precision"] == "bfloat16" and not bf16_matmul_is_fast():
+            continue
+        r = time_streaming(model, audio, warmup, **kw)
+        stream_rows.append((label, r))
+
+    print(f"\nTactileEstimator ie_ih, random init, {model.parameter_counts()['total']:,} parameters; "
+          f"{platform.processor() or platform.machine()}, torch {torch.__version__}, pinned to CPU {cpu}, 1 thread; "
+          f"{len(audio) // STEP - warmup} control steps of {STEP} samples (15 ms)")
+    print(f"auto precision on this CPU: {'bfloat16' if bf16_matmul_is_fast() else 'float32'}\n")
+    head = f"{'per control step, batch 1, 4 fingers':<54} {'median ms':>10} {'p99 ms':>8} {'features':>9} " \
+           f"{'network':>8} {'vs naive':>9}"
+    print(head)
+    print("-" * len(head))
+    for label, (med, p99), note in rows:
+        ratio = naive[0] / med if med == med else float("nan")
+        print(f"{label:<54} {med:>10.2f} {p99:>8.2f} {'':>9} {'':>8} {ratio:>8.1f}x {note}")
+    for label, r in stream_rows:
+        med, p99 = r["total"]
+        print(f"{label:<54} {med:>10.2f} {p99:>8.2f} {r['features'][0]:>9.2f} {r['network'][0]:>8.2f} "
+              f"{naive[0] / med:>8.1f}x")
+    print("-" * len(head))
+    print("features / network: medians of the split (log-mel frames + amplitude scalars / everything else)")
+
+    os.sched_setaffinity(0, all_cpus)
+    tput = training_throughput(model, 3 if args.quick else 8)
+    n = len(os.sched_getaffinity(0))
+    print(f"\ntraining throughput (forward + backward + AdamW, batch 64, {n} CPUs): {tput:,.0f} windows/s")
+
+
+if __name__ == "__main__":
+    main()
