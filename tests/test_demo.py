@@ -13,9 +13,11 @@ def test_demo_build_configs_are_the_datasets_ones():
 
 @pytest.mark.slow
 def test_demo_from_nothing(tmp_path, capsys):
-    labelled = run_demo(tmp_path / "demo", minutes=0.25, workers=1)
+    labelled = run_demo(tmp_path / "demo", minutes=0.5, workers=1)
     out = capsys.readouterr().out
     assert out.count("contact F1:") == 2 and "contact %" in out
+    assert "fine-tuned estimator" in out and "vs world truth" in out
+    assert (tmp_path / "demo" / "estimator" / "finetune" / "best" / "model.safetensors").exists()
     for name, root in labelled.items():
         LeRobotDataset(f"local/{name}", root=root, video_backend=VIDEO_BACKEND)
         ds = open_dataset(f"local/{name}", root)

@@ -2,7 +2,9 @@
 
 For each demo dataset of ``datasets/`` (its ``build.json``: kind, minutes, seed), the synthetic rig writes
 raw teleop sessions, ingest turns them into a LeRobot dataset with fingertip audio, the clone labels them
-(a new content version), and the labels are scored against the world's truth. Everything goes under
+(a new content version), and the labels are scored against the world's truth. Then a quick estimator run
+(the recipes' ``--quick`` budget: a few frames per episode, 2 epochs) pretrains on the fixed-object set,
+fine-tunes on the moving-object set and prints its metrics on the held-out episodes. Everything goes under
 ``outputs/demo/``; every dataset root there opens with a stock ``LeRobotDataset``.
 """
 
@@ -31,8 +33,10 @@ def build_config(name: str) -> dict:
     return json.loads(path.read_text()) if path.exists() else {"name": name, **_FALLBACK[name]}
 
 
-def run_demo(out: str | Path = "outputs/demo", *, minutes: float | None = None, workers: int = 2) -> dict[str, Path]:
-    """Synthesize → ingest → label → label quality for each demo dataset; returns the labelled roots.
+def run_demo(out: str | Path = "outputs/demo", *, minutes: float | None = None, workers: int = 2,
+             estimator: bool = True) -> dict[str, Path]:
+    """Synthesize → ingest → label → label quality for each demo dataset, then the quick estimator run;
+    returns the labelled roots.
 
     ``minutes`` overrides the build configs' sizes (the tests use a few seconds).
     """
@@ -68,4 +72,32 @@ def run_demo(out: str | Path = "outputs/demo", *, minutes: float | None = None, 
         labelled[name] = lab
     print()
     print(describe(open_dataset(f"local/{DEMO_DATASETS[0]}", labelled[DEMO_DATASETS[0]]), max_episodes=8))
+    if estimator:
+        quick_estimator(out / "estimator", labelled)
     return labelled
+
+
+def quick_estimator(out: Path, labelled: dict[str, Path]) -> Path:
+    """Pretrain on the fixed-object set, fine-tune on the moving-object set (quick budget), print metrics."""
+    from vibeact.data.training import split_episodes
+    from vibeact.estimator.model import TactileEstimator
+    from vibeact.estimator.train import DatasetConfig, TrainConfig, evaluate_all, quick, train
+
+    fixed, moving = (DatasetConfig(f"local/{n}", str(labelled[n])) for n in DEMO_DATASETS)
+    cache = str(out / "audio_cache")
+    t0 = time.perf_counter()
+    print("\n=== estimator: quick pretrain (fixed-object) → fine-tune (moving-object) ===")
+    pre = train(quick(TrainConfig(stage="pretrain", dataset=fixed, output_dir=str(out / "pretrain"),
+                                  audio_cache_dir=cache)))
+    fin = train(quick(TrainConfig(stage="finetune", dataset=moving, init_from=str(pre.best_dir),
+                                  output_dir=str(out / "finetune"), audio_cache_dir=cache)))
+    print(fin.table())
+    ds = open_dataset(moving.repo_id, moving.root, audio_cache_dir=cache)
+    cfg = TrainConfig()
+    val = split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed)[1] or [ds.num_episodes - 1]
+    ev = evaluate_all(TactileEstimator.from_pretrained(str(fin.best_dir)), ds, val, frame_stride=2)
+    print(ev.table(f"fine-tuned estimator on held-out moving-object episodes {val}, "))
+    print(f"(quick budget: {fin.train_frames_per_epoch} training frames per epoch, {fin.epochs_done} epochs per stage; "
+          f"the paper trains 100 + 100 epochs on every frame — recipes/train_estimator.py) "
+          f"{time.perf_counter() - t0:.0f} s")
+    return fin.best_dir
