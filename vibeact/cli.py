@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from vibeact.errors import VibeactDataError
+from vibeact.tactile import DEFAULT_PARAMS
 
 
 def _episodes(text: str) -> list[int]:
@@ -156,8 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     _dataset_args(p)
     p.add_argument("--out", type=Path, default=None, help="new dataset root (default <root>_v<version>)")
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--slip-threshold", type=float, default=0.005, help="slip presence threshold [m/s]")
-    p.add_argument("--m-max", type=float, default=0.05, help="slip magnitude clip [m/s]")
+    p.add_argument("--slip-threshold", type=float, default=DEFAULT_PARAMS.slip_threshold,
+                   help="slip presence threshold [m/s]")
+    p.add_argument("--m-max", type=float, default=DEFAULT_PARAMS.m_max, help="slip magnitude clip [m/s]")
     p.add_argument("--contacts", choices=("fingertips", "all"), default="fingertips",
                    help="contacts kept in the replay model")
     p.add_argument("--object-asset", action="append", default=[], metavar="NAME=MJCF",

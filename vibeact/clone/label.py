@@ -32,6 +32,7 @@ from vibeact.data.dataset import VibeactDataset
 from vibeact.data.meta import atomic_write_json, bump_minor
 from vibeact.data.writer import EpisodeData, write_dataset
 from vibeact.errors import VibeactDataError
+from vibeact.metrics import rising_edges
 
 
 @dataclass
@@ -121,7 +122,7 @@ def _summary(staging: Path, episodes: int) -> list[dict]:
             slip.append(z[schema.LABEL_SLIP_KEY] > 0.5)
             speed.append(z[schema.LABEL_SLIP_SPEED_KEY])
             onset = z[schema.LABEL_ONSET_KEY] > 0.5
-            onsets += (onset & ~np.vstack([np.zeros((1, 4), bool), onset[:-1]])).sum(axis=0)
+            onsets += [len(rising_edges(onset[:, f])) for f in range(schema.NUM_FINGERS)]
     c, s, v = np.vstack(contact), np.vstack(slip), np.vstack(speed)
     rows = []
     for f, finger in enumerate(schema.FINGERS):

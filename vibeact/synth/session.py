@@ -41,7 +41,7 @@ import pandas as pd
 import soundfile as sf
 from tqdm import tqdm
 
-from vibeact import schema
+from vibeact import schema, tactile
 from vibeact.audio.synth import SynthParams, VibroSynth, quantize
 from vibeact.clone.scene import TABLE_TOP_Z
 from vibeact.synth.behaviours import (
@@ -409,7 +409,7 @@ def run_session(out_dir: str | Path, kind: str, seconds: float, seed: int, *, pr
 def session_stats(contact: np.ndarray, slip: np.ndarray, episodes: list[EpisodeLog], clipped: float) -> dict:
     """Per-finger contact / slip fractions and onsets (at 1 kHz), and the behaviours' event counts."""
     onsets = (contact[1:] & ~contact[:-1]).sum(axis=0)
-    slipping = contact & (slip > 0.005)
+    slipping = contact & (slip > tactile.DEFAULT_PARAMS.slip_threshold)
     events: dict[str, int] = {}
     for e in episodes:
         for k, v in e.events.items():
