@@ -273,10 +273,11 @@ def test_bad_rig_names_are_reported() -> None:
         build_scene(objects=[ObjectPlacement("mug")])
 
 
-def test_assets_dir_is_the_repository_folder() -> None:
+def test_assets_dir_is_the_package_folder() -> None:
     if "VIBEACT_ASSETS" not in os.environ:
-        assets = ASSETS_DIR
-        assert assets == Path(__file__).resolve().parents[2] / "assets"
+        import vibeact
+
+        assert ASSETS_DIR == Path(vibeact.__file__).resolve().parent / "assets"
     assert (ASSETS_DIR / "xarm7.xml").is_file() and (ASSETS_DIR / "leap_right.xml").is_file()
 
 

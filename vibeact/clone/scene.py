@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from importlib import resources
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,8 +66,10 @@ import numpy as np
 
 from vibeact import schema
 
-#: The repository's ``assets/`` folder (``$VIBEACT_ASSETS`` overrides it; read at import time).
-ASSETS_DIR: Path = Path(os.environ.get("VIBEACT_ASSETS") or Path(__file__).resolve().parents[2] / "assets")
+#: The MJCF and grasp files shipped in the package (``vibeact/assets``); ``$VIBEACT_ASSETS`` points at another
+#: folder of the same layout instead (read at import time). pip installs packages unpacked, so the resource is a
+#: real folder MuJoCo can read.
+ASSETS_DIR: Path = Path(os.environ.get("VIBEACT_ASSETS") or str(resources.files("vibeact") / "assets"))
 
 #: Height of the table top above the floor (the table file's top surface) [m].
 TABLE_TOP_Z: float = 0.75
