@@ -36,7 +36,7 @@ def main() -> None:
 
     import warnings
 
-    from vibeact.deploy import deploy
+    from vibeact.deploy import DeployConfig, deploy
 
     steps = 400
     episodes = max(1, round(args.minutes * 60 / (steps * schema.CONTROL_DT)))
@@ -45,8 +45,9 @@ def main() -> None:
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            s = deploy(args.policy, args.estimator, backend="sim", task=args.task, tactile_source=source,
-                       episodes=episodes, smoother=args.smoother, torch_threads=args.threads, progress=False)
+            s = deploy(DeployConfig(args.policy, args.estimator, backend="sim", task=args.task, tactile_source=source,
+                                    episodes=episodes, smoother=args.smoother, torch_threads=args.threads,
+                                    progress=False))
         wall = time.perf_counter() - t0
         lp = s.loop
         rows.append((source, lp["steps"], lp["steps"] * schema.CONTROL_DT, wall, lp["latency_ms_median"],

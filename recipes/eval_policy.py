@@ -90,14 +90,15 @@ def main(argv: list[str] | None = None):
 
     # 1b. evaluation episodes as datasets (the deployment loop's sim backend records and ingests them)
     if cfg.save_episodes > 0:
-        from vibeact.deploy.runtime import deploy
+        from vibeact.deploy.runtime import DeployConfig, RecordConfig, deploy
 
         for task, tactile, seed, ckpt in runs:
             name = f"{task}_{tactile.replace('+', '-')}_seed{seed}"
             where = out / "episodes" / name
-            summary = deploy(str(ckpt), None, task=task, tactile_source="simulated", variant=tactile,
-                             episodes=cfg.save_episodes, record_dir=where / "raw", repo_id=f"local/eval_{name}",
-                             root=where / "dataset", seed=cfg.seed, progress=False)
+            summary = deploy(DeployConfig(str(ckpt), task=task, tactile_source="simulated", variant=tactile,
+                                          episodes=cfg.save_episodes, seed=cfg.seed, progress=False,
+                                          record=RecordConfig(where / "raw", f"local/eval_{name}",
+                                                              where / "dataset")))
             print(f"{name}: {cfg.save_episodes} episodes recorded, success {summary.success_rate:.0%} → "
                   f"{summary.dataset_root}")
 

@@ -26,7 +26,7 @@ import draccus
 
 from vibeact.clone.label import label_dataset
 from vibeact.data.dataset import open_dataset
-from vibeact.deploy.runtime import deploy
+from vibeact.deploy.runtime import DeployConfig, RecordConfig, deploy
 from vibeact.estimator.train import DatasetConfig, TrainConfig, train
 
 
@@ -60,9 +60,9 @@ def main(argv: list[str] | None = None) -> dict:
     # 1. record the policy on simulated tactile (audio synthesized live) and ingest
     raw, root = out / "raw", out / "dataset"
     if not root.exists():
-        rec = deploy(cfg.policy, None, task=cfg.task, tactile_source="simulated", episodes=cfg.record_episodes,
-                     record_dir=raw, repo_id=f"local/{name}", root=root, seed=cfg.seed,
-                     episode_steps=cfg.episode_steps, progress=cfg.progress)
+        rec = deploy(DeployConfig(cfg.policy, task=cfg.task, tactile_source="simulated", episodes=cfg.record_episodes,
+                                  record=RecordConfig(raw, f"local/{name}", root), seed=cfg.seed,
+                                  episode_steps=cfg.episode_steps, progress=cfg.progress))
         print(f"recorded {cfg.record_episodes} episodes (success {rec.success_rate:.0%}) → {root}")
 
     # 2. clone labels
@@ -88,9 +88,9 @@ def main(argv: list[str] | None = None) -> dict:
     if cfg.none_policy:
         runs.append(("none-policy", cfg.none_policy, "none"))
     for label, policy, source in runs:
-        s = deploy(policy, estimator if source == "estimated" else None, task=cfg.task, tactile_source=source,
-                   episodes=cfg.eval_episodes, seed=10_000 + cfg.seed, episode_steps=cfg.episode_steps,
-                   smoother=cfg.smoother, progress=cfg.progress)
+        s = deploy(DeployConfig(policy, estimator if source == "estimated" else None, task=cfg.task,
+                                tactile_source=source, episodes=cfg.eval_episodes, seed=10_000 + cfg.seed,
+                                episode_steps=cfg.episode_steps, smoother=cfg.smoother, progress=cfg.progress))
         returns = [e.reward for e in s.episodes]
         rows.append({"policy": label, "tactile": source, "variant": s.variant, "success": s.success_rate,
                      "drop": s.drop_rate, "mean_return": sum(returns) / len(returns),

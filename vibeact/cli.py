@@ -1,4 +1,8 @@
-"""The ``vibeact`` command line: thin wrappers over library functions."""
+"""The ``vibeact`` command line: thin wrappers over library functions.
+
+A failure of the library (bad input, a missing file, an unusable configuration) ends a command with one line on
+stderr and exit status 2; ``--debug`` shows the traceback instead.
+"""
 
 from __future__ import annotations
 
@@ -6,8 +10,13 @@ import argparse
 import sys
 from pathlib import Path
 
+from vibeact import __version__
 from vibeact.errors import VibeactDataError
 from vibeact.tactile import DEFAULT_PARAMS
+
+#: What the library raises for bad input or an unusable set-up (OSError: missing / existing files, devices;
+#: ImportError: an optional extra not installed; RuntimeError: a device that fails).
+USER_ERRORS = (VibeactDataError, ValueError, IndexError, OSError, ImportError, RuntimeError)
 
 
 def _episodes(text: str) -> list[int]:
@@ -115,26 +124,61 @@ def cmd_viz(args) -> None:
         print(f"wrote {path}: open it with `rerun {path}`")
 
 
-def cmd_deploy(args) -> None:
-    from vibeact.deploy.runtime import RealConfig, deploy
+def parse_deploy_config(argv: list[str]):
+    """``vibeact deploy`` arguments → :class:`~vibeact.deploy.runtime.DeployConfig`, parsed by draccus as
+    LeRobot's ``lerobot-record`` is (``--robot.arm_ip=...``, ``--config_path=run.yaml``)."""
+    import draccus
 
-    given = {"arm_ip": args.arm_ip, "hand_port": args.hand_port, "mic_device": args.mic_device}
-    real = RealConfig(**{k: v for k, v in given.items() if v is not None})
-    summary = deploy(args.policy, args.estimator, backend=args.backend, task=args.task,
-                     tactile_source=args.tactile_source, episodes=args.episodes, record_dir=args.record,
-                     repo_id=args.repo_id, root=args.root, viz=args.viz, variant=args.variant,
-                     smoother=args.smoother, seed=args.seed, episode_steps=args.episode_steps, real=real)
-    print(summary.table())
+    from vibeact.deploy.runtime import DeployConfig
+
+    try:
+        return draccus.parse(DeployConfig, args=argv, prog="vibeact deploy")
+    except draccus.utils.ParsingError as exc:
+        cause = exc.__cause__
+        if isinstance(cause, USER_ERRORS):  # a __post_init__ check: its message says what is wrong
+            raise cause from exc
+        raise ValueError(f"vibeact deploy: {exc}") from exc
+
+
+def cmd_deploy(args) -> None:
+    from vibeact.deploy.runtime import deploy
+
+    print(deploy(parse_deploy_config(args.rest)).table())
+
+
+def cmd_validate(args) -> None:
+    from vibeact.data.validate import validate_dataset
+
+    report = validate_dataset(args.root)
+    print(report.table())
+    if not report.ok:
+        raise VibeactDataError(f"{len(report.problems)} problem(s) found (listed above)", file=args.root)
+
+
+def cmd_attach_audio(args) -> None:
+    from vibeact.data.attach import attach_audio
+    from vibeact.data.dataset import open_dataset
+
+    report = attach_audio(args.root, args.sources, repo_id=args.repo_id)
+    open_dataset(args.repo_id, args.root)  # the result opens as a vibeact dataset
+    print(report.table())
 
 
 def cmd_demo(args) -> None:
     from vibeact.demo import run_demo
 
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)  # before minutes of synthesis, not after
+    except OSError as exc:
+        raise ValueError(f"{args.out}: cannot make the --out folder ({exc.strerror})") from exc
     run_demo(args.out)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vibeact", description=__doc__)
+    parser = argparse.ArgumentParser(prog="vibeact", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"vibeact {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of a failure")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("ingest", help="raw teleop sessions -> one LeRobot dataset with audio")
@@ -213,40 +257,43 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--serve", action="store_true", help="serve gRPC + web viewer (remote machines)")
     p.set_defaults(func=cmd_viz)
 
-    p = sub.add_parser("deploy", help="run a policy with the tactile estimator in the loop (sim or real rig)")
-    p.add_argument("--policy", default=None, help="policy zip (recipes/train_policy.py); none: zero action")
-    p.add_argument("--estimator", default=None, help="estimator checkpoint folder or Hub id")
-    p.add_argument("--backend", choices=("sim", "real"), default="sim")
-    p.add_argument("--task", default=None, help="default: the policy's own task (else cube_rotation)")
-    p.add_argument("--tactile-source", choices=("estimated", "simulated", "none"), default="estimated")
-    p.add_argument("--variant", default=None, help="the policy's tactile variant (default: from the policy)")
-    p.add_argument("--smoother", action="store_true", help="smooth the estimated slip magnitude")
-    p.add_argument("--episodes", type=int, default=1)
-    p.add_argument("--episode-steps", type=int, default=None)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--record", type=Path, default=None,
-                   help="write the run as a raw recording folder here (atomic: a crash leaves <dir>.partial; a robot "
-                        "run cannot be resumed, the ingest into --repo-id/--root can)")
-    p.add_argument("--repo-id", default=None, help="with --record: ingest the recording as this dataset")
-    p.add_argument("--root", type=Path, default=None)
-    p.add_argument("--viz", action="store_true", help="log the live run to rerun")
-    p.add_argument("--arm-ip", default=None, help="real backend: the xArm's address")
-    p.add_argument("--hand-port", default=None, help="real backend: the LEAP hand's serial port")
-    p.add_argument("--mic-device", default=None, help="real backend: sounddevice input (name or index)")
-    p.set_defaults(func=cmd_deploy)
+    p = sub.add_parser("deploy", add_help=False,
+                       help="run a policy with the tactile estimator in the loop (draccus flags, see deploy --help)")
+    p.set_defaults(func=cmd_deploy, passthrough=True)
+
+    p = sub.add_parser("validate", help="check a dataset: parquet vs metadata, audio files, spans, label provenance")
+    p.add_argument("--repo-id", required=True)
+    p.add_argument("--root", type=Path, required=True)
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("attach-audio", help="re-attach audio + vibeact metadata to a dataset lerobot-edit-dataset made")
+    p.add_argument("--repo-id", required=True)
+    p.add_argument("--root", type=Path, required=True, help="the LeRobot-edited dataset")
+    p.add_argument("--from", dest="sources", type=Path, action="append", required=True, metavar="ORIGINAL",
+                   help="the vibeact dataset(s) it was made from (repeat for a merge)")
+    p.set_defaults(func=cmd_attach_audio)
 
     p = sub.add_parser("demo", help="generate, ingest and describe a small dataset")
     p.add_argument("--out", type=Path, default=Path("outputs/demo"))
     p.set_defaults(func=cmd_demo)
+
+    for p in sub.choices.values():  # --debug also after the subcommand (SUPPRESS: never resets a --debug before it)
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    if rest and not getattr(args, "passthrough", False):
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    args.rest = rest
     try:
         args.func(args)
-    except (VibeactDataError, FileExistsError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except USER_ERRORS as exc:
+        if args.debug:
+            raise
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     return 0
 

@@ -1,4 +1,4 @@
-"""``deploy(..., record_dir=..., repo_id=..., root=...)``: the run as a raw recording, ingested, opened, re-labelled."""
+"""``deploy(DeployConfig(record=RecordConfig(...)))``: the run recorded, ingested, opened, re-labelled."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from vibeact.clone.label import label_dataset
 from vibeact.data._lerobot import VIDEO_BACKEND, LeRobotDataset
 from vibeact.data.dataset import open_dataset
 from vibeact.deploy.record import RunRecorder
-from vibeact.deploy.runtime import deploy
+from vibeact.deploy.runtime import DeployConfig, RecordConfig, deploy
 from vibeact.envs.touch import TableTouchEnv
 from vibeact.estimator.model import TactileEstimator
 
@@ -31,9 +31,9 @@ def policy(obs):
 def recorded(tmp_path_factory):
     base = tmp_path_factory.mktemp("deploy")
     env = TableTouchEnv(tactile="full", episode_steps=STEPS)
-    summary = deploy(policy, TactileEstimator(), backend="sim", tactile_source="estimated", episodes=2,
-                     record_dir=base / "run", repo_id="test/deploy", root=base / "dataset", env=env,
-                     progress=False, seed=3)
+    cfg = DeployConfig(backend="sim", tactile_source="estimated", episodes=2, progress=False, seed=3,
+                       record=RecordConfig(base / "run", "test/deploy", base / "dataset"))
+    summary = deploy(cfg, policy=policy, estimator=TactileEstimator(), env=env)
     return base, summary
 
 
@@ -79,7 +79,8 @@ def test_existing_run_folder_is_not_overwritten(tmp_path):
     with pytest.raises(FileExistsError):
         RunRecorder(run, task="t")
     with pytest.raises(FileExistsError):
-        deploy(None, None, tactile_source="none", record_dir=run, env=TableTouchEnv(episode_steps=3), progress=False)
+        deploy(DeployConfig(tactile_source="none", record=RecordConfig(run), progress=False),
+               env=TableTouchEnv(episode_steps=3))
     assert [p.name for p in run.iterdir()] == ["keep.txt"]
 
 
@@ -93,8 +94,8 @@ def test_crashed_run_leaves_only_the_partial_folder_and_blocks_a_rerun(tmp_path)
                 raise KeyboardInterrupt  # the operator stops the run mid-episode
 
     with pytest.raises(KeyboardInterrupt), pytest.warns(RuntimeWarning, match="not resumable"):
-        deploy(None, None, tactile_source="none", record_dir=tmp_path / "run", viz=True, logger=Crash(),
-               env=TableTouchEnv(episode_steps=10), progress=False)
+        deploy(DeployConfig(tactile_source="none", record=RecordConfig(tmp_path / "run"), viz=True, progress=False),
+               logger=Crash(), env=TableTouchEnv(episode_steps=10))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.partial"]  # never the final name
     partial = tmp_path / "run.partial"
     progress = json.loads((partial / "progress.json").read_text())
@@ -106,8 +107,8 @@ def test_crashed_run_leaves_only_the_partial_folder_and_blocks_a_rerun(tmp_path)
     audio, sr = sf.read(partial / "audio.flac", dtype="float32")  # closed cleanly: a valid FLAC
     assert sr == 48_000 and len(audio) == 5 * 720
     with pytest.raises(FileExistsError, match=r"run\.partial.*cannot be resumed.*delete"):
-        deploy(None, None, tactile_source="none", record_dir=tmp_path / "run", env=TableTouchEnv(episode_steps=3),
-               progress=False)
+        deploy(DeployConfig(tactile_source="none", record=RecordConfig(tmp_path / "run"), progress=False),
+               env=TableTouchEnv(episode_steps=3))
     with pytest.raises(FileExistsError, match="cannot be resumed"):
         RunRecorder(tmp_path / "run", task="t")
 

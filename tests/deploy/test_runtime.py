@@ -11,11 +11,13 @@ import pytest
 from vibeact import schema
 from vibeact.deploy import hardware, runtime
 from vibeact.deploy.interfaces import AudioStats, JointState
-from vibeact.deploy.runtime import RealConfig, deploy, release_devices
+from vibeact.deploy.runtime import DeployConfig, deploy, release_devices
 from vibeact.envs.touch import TableTouchEnv
 from vibeact.policy.ppo import META_NAME
 
 NA = schema.NUM_ARM_JOINTS
+REAL = DeployConfig(backend="real", tactile_source="none", progress=False)
+REAL_ESTIMATED = DeployConfig(backend="real", tactile_source="estimated", progress=False)
 
 
 def cloud():
@@ -31,35 +33,35 @@ def policy_zip(path, **ppo_config):
 def test_the_policy_zip_gives_the_variant_and_refuses_contradictions(tmp_path, monkeypatch):
     path = policy_zip(tmp_path / "peg.zip", task="peg_in_hole", tactile="onset")
     with pytest.raises(ValueError, match=r"peg\.zip.*ppo_config\.task.*'cube_rotation'"):
-        deploy(str(path), None, task="cube_rotation", tactile_source="none", progress=False)
+        deploy(DeployConfig(str(path), task="cube_rotation", tactile_source="none", progress=False))
     with pytest.raises(ValueError, match=r"peg\.zip.*ppo_config\.tactile.*'full'"):
-        deploy(str(path), None, variant="full", tactile_source="none", progress=False)
+        deploy(DeployConfig(str(path), variant="full", tactile_source="none", progress=False))
     # no task / variant given: taken from the zip (the model itself is stubbed: the zip holds metadata only)
     monkeypatch.setattr(runtime, "_load_policy", lambda p: (lambda obs: np.zeros(16)))
     only_variant = policy_zip(tmp_path / "touch.zip", tactile="onset")
-    s = deploy(str(only_variant), None, tactile_source="none", env=TableTouchEnv(tactile="onset", episode_steps=3),
-               progress=False)
+    s = deploy(DeployConfig(str(only_variant), tactile_source="none", progress=False),
+               env=TableTouchEnv(tactile="onset", episode_steps=3))
     assert s.variant == "onset"
     with pytest.raises(ValueError, match="the env observes tactile variant 'full', the policy 'onset'"):
-        deploy(str(only_variant), None, tactile_source="none", env=TableTouchEnv(episode_steps=3), progress=False)
+        deploy(DeployConfig(str(only_variant), tactile_source="none", progress=False),
+               env=TableTouchEnv(episode_steps=3))
 
 
 def test_estimated_tactile_refuses_dense_variants_and_double_smoothing():
     with pytest.raises(ValueError, match="no contact output"):
-        deploy(None, None, tactile_source="estimated", variant="dense", env=TableTouchEnv(tactile="dense"),
-               progress=False)
+        deploy(DeployConfig(tactile_source="estimated", variant="dense", progress=False),
+               env=TableTouchEnv(tactile="dense"))
     with pytest.raises(ValueError, match="smooth the slip speed twice"):
-        deploy(None, None, tactile_source="estimated", variant="dense+smoother", smoother=True,
-               env=TableTouchEnv(tactile="dense+smoother"), progress=False)
+        deploy(DeployConfig(tactile_source="estimated", variant="dense+smoother", smoother=True, progress=False),
+               env=TableTouchEnv(tactile="dense+smoother"))
 
 
 def test_real_backend_refuses_a_random_estimator_and_a_missing_depth_camera():
     env = TableTouchEnv(episode_steps=3)
     with pytest.raises(ValueError, match="trained estimator checkpoint"):
-        deploy(None, None, backend="real", tactile_source="estimated", env=env, real=RealConfig(point_cloud=cloud),
-               progress=False)
+        deploy(REAL_ESTIMATED, env=env, point_cloud=cloud)
     with pytest.raises(ValueError, match="depth camera.*DepthCameraSource"):
-        deploy(None, None, backend="real", tactile_source="none", env=env, progress=False)
+        deploy(REAL, env=env)
 
 
 class FakeDevice:
@@ -133,16 +135,14 @@ def patch_devices(monkeypatch, arm_fail=(), hand_fail=(), hand_ctor_fails=False)
 def test_a_failing_arm_hold_still_holds_and_closes_the_hand(monkeypatch, touch_env):
     patch_devices(monkeypatch, arm_fail=("hold",))
     with pytest.raises(RuntimeError, match=r"hold\(\) of FakeDevice\(arm\) failed"):
-        deploy(None, None, backend="real", tactile_source="none", env=touch_env, real=RealConfig(point_cloud=cloud),
-               progress=False)
+        deploy(REAL, env=touch_env, point_cloud=cloud)
     assert FakeDevice.log == [("hold", "arm"), ("close", "arm"), ("hold", "hand"), ("close", "hand")]
 
 
 def test_a_failing_hand_constructor_releases_the_arm(monkeypatch, touch_env):
     patch_devices(monkeypatch, hand_ctor_fails=True)
     with pytest.raises(RuntimeError, match="ttyNONE"):
-        deploy(None, None, backend="real", tactile_source="none", env=touch_env, real=RealConfig(point_cloud=cloud),
-               progress=False)
+        deploy(REAL, env=touch_env, point_cloud=cloud)
     assert FakeDevice.log == [("hold", "arm"), ("close", "arm")]
 
 

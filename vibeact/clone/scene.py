@@ -56,9 +56,9 @@ from __future__ import annotations
 
 import hashlib
 import os
-from importlib import resources
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import mujoco

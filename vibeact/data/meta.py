@@ -83,9 +83,12 @@ class VibeactMeta:
     def load(cls, root: str | Path) -> VibeactMeta:
         path = Path(root) / schema.VIBEACT_META_PATH
         if not path.exists():
+            from vibeact.data.attach import lerobot_edit_hint
+
+            hint = lerobot_edit_hint(root)
             raise VibeactDataError(
-                "not a vibeact dataset (no vibeact metadata)", file=path, field="meta",
-                expected="a dataset written by vibeact ingest",
+                "not a vibeact dataset (no vibeact metadata)" + (f"; {hint}" if hint else ""), file=path,
+                field="meta", expected="a dataset written by vibeact ingest",
             )
         try:
             raw = json.loads(path.read_text())

@@ -14,8 +14,9 @@ Nothing here imports an SDK, the viewer or a task module at import time (the obs
 
 from vibeact.deploy.interfaces import ArmDriver, AudioStats, DepthCameraSource, HandDriver, JointState, MicrophoneSource
 from vibeact.deploy.loop import ControlLoop, ObservationSpec
-from vibeact.deploy.runtime import DeploySummary, RealConfig, deploy
+from vibeact.deploy.runtime import DeployConfig, DeploySummary, RealConfig, RecordConfig, deploy
 from vibeact.deploy.safety import SafetyConfig, SafetyLayer, Watchdog
 
-__all__ = ["ArmDriver", "AudioStats", "ControlLoop", "DepthCameraSource", "DeploySummary", "HandDriver", "JointState",
-           "MicrophoneSource", "ObservationSpec", "RealConfig", "SafetyConfig", "SafetyLayer", "Watchdog", "deploy"]
+__all__ = ["ArmDriver", "AudioStats", "ControlLoop", "DepthCameraSource", "DeployConfig", "DeploySummary", "HandDriver",
+           "JointState", "MicrophoneSource", "ObservationSpec", "RealConfig", "RecordConfig", "SafetyConfig",
+           "SafetyLayer", "Watchdog", "deploy"]

@@ -1,8 +1,8 @@
-"""Adapters of the real rig: the xArm7 (xarm-python-sdk), the LEAP hand (dynamixel-sdk) and the fingertip
-microphones (sounddevice).
+"""Adapters of the real rig: the xArm7 (xarm-python-sdk), the LEAP hand (dynamixel-sdk), the fingertip
+microphones (sounddevice) and the Intel RealSense depth camera (pyrealsense2).
 
 Each SDK is imported when an adapter is made, never at module import: install them with the ``vibeact[real]``
-extra (``pip install 'vibeact[real]'``: xarm-python-sdk, dynamixel-sdk, sounddevice).
+extra (``pip install 'vibeact[real]'``: xarm-python-sdk, dynamixel-sdk, sounddevice, pyrealsense2).
 
 xArm7 (:class:`XArmDriver`)
     ``xarm.wrapper.XArmAPI(ip, is_radian=True)``; joint **servo mode**: ``clean_error``, ``motion_enable(True)``,
@@ -28,20 +28,33 @@ Microphones (:class:`SoundDeviceMicrophones`)
     ``sounddevice.InputStream`` with 8 channels at 48 kHz, float32, 720-sample blocks (one control period),
     device by name or index; the callback copies each block into a bounded queue (a full queue drops its
     oldest block and counts it), the stream's ``input_overflow`` flags are counted as overruns.
+Depth camera (:class:`RealSenseDepthCamera`)
+    ``pyrealsense2.pipeline`` with one z16 depth stream; every ``stride``-th pixel is deprojected with the depth
+    stream's pinhole intrinsics (D400 depth streams carry no distortion; one that does is refused), moved into
+    the world by the calibrated extrinsics, shifted to the task frame, cleared of the table plane (the simulated
+    camera does not see it) and cropped and resampled to the env camera's box and point count. Frames are
+    grabbed on a thread of its own; a call returns the latest cloud.
 """
 
 from __future__ import annotations
 
 import contextlib
 import importlib
+import json
 import math
 import queue
+import threading
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from vibeact import schema
+from vibeact.clone.scene import TABLE_TOP_Z
 from vibeact.deploy.interfaces import AudioStats, JointState
+from vibeact.envs.camera import fit_points
+from vibeact.errors import VibeactDataError
 
 REAL_EXTRA_HINT = "install the real-robot extra: pip install 'vibeact[real]'"
 
@@ -295,5 +308,175 @@ class SoundDeviceMicrophones:
         return block
 
 
-__all__ = ["JOINT_OF_LEAP_MOTOR", "LEAP_MOTOR_OF_JOINT", "LeapHandDriver", "SoundDeviceMicrophones", "XArmDriver",
-           "joints_from_leap", "leap_from_joints"]
+# ── depth camera ──────────────────────────────────────────────────────────────────────────────────────
+
+
+@dataclass
+class RealSenseConfig:
+    """The RealSense depth camera (``--robot.camera.*``)."""
+
+    #: Calibration JSON: ``{"T_world_camera": 4x4}``, the depth stream's optical frame (x right, y down, z forward,
+    #: metres) in the clone's world frame. None: no camera (deploy refuses the real backend without one).
+    extrinsics: Path | None = None
+    #: Device serial number (None: the first camera found).
+    serial: str | None = None
+    width: int = 640
+    height: int = 480
+    fps: int = 30
+    #: Keep every k-th pixel in each direction (640 x 480 at 4: 19,200 rays for the env's 256 points).
+    stride: int = 4
+    min_depth: float = 0.1
+    #: The simulated camera's ray length (``CameraConfig.max_depth``).
+    max_depth: float = 2.5
+    #: Points less than this above the table top are the table [m]: the simulated camera does not see static
+    #: geoms, so the real cloud drops the table plane; 5 mm is above a D400's ~2 mm depth noise at 1 m.
+    table_margin: float = 0.005
+    #: Longest wait for the first frame [s].
+    first_frame_timeout: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height", "fps", "stride"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"robot.camera.{name} {getattr(self, name)}: expected >= 1")
+        if not 0 <= self.min_depth < self.max_depth:
+            raise ValueError(f"robot.camera depth range [{self.min_depth}, {self.max_depth}]: expected "
+                             "0 <= min_depth < max_depth")
+        if self.extrinsics is not None and not Path(self.extrinsics).is_file():
+            raise FileNotFoundError(f"{self.extrinsics}: no calibration file here (robot.camera.extrinsics, a JSON "
+                                    'file {"T_world_camera": 4x4})')
+
+
+def load_extrinsics(path: str | Path) -> np.ndarray:
+    """The 4 x 4 camera-to-world transform of a calibration file (a rigid transform, else refused)."""
+    path = Path(path)
+    try:
+        T = np.asarray(json.loads(path.read_text())["T_world_camera"], dtype=np.float64)
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise VibeactDataError(f"unreadable calibration ({exc!r})", file=path, field="T_world_camera",
+                               expected="a 4x4 list of numbers") from exc
+    if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise VibeactDataError("not a homogeneous transform", file=path, field="T_world_camera",
+                               expected="4x4 with last row [0, 0, 0, 1]", found=str(T.shape))
+    R = T[:3, :3]
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-3) or np.linalg.det(R) < 0:
+        raise VibeactDataError("rotation part is not a rotation", file=path, field="T_world_camera",
+                               expected="orthonormal, det +1", found=f"det {np.linalg.det(R):.4f}")
+    return T
+
+
+class RealSenseDepthCamera:
+    """:class:`~vibeact.deploy.interfaces.DepthCameraSource` of an Intel RealSense depth camera.
+
+    Parameters
+    ----------
+    config
+        Stream settings (the extrinsics file is read by :meth:`for_env`).
+    T_world_camera
+        Camera optical frame → world (4 x 4, metres).
+    origin
+        The task origin in the world (the env's ``task_origin``).
+    crop_min, crop_max, n_points
+        The env camera's crop box (task frame) and point count.
+    """
+
+    def __init__(self, config: RealSenseConfig, T_world_camera: np.ndarray, origin, crop_min, crop_max,
+                 n_points: int, *, table_z: float = TABLE_TOP_Z) -> None:
+        self.rs = _sdk("pyrealsense2", "the RealSense depth camera")
+        self.config = config
+        self.address = config.serial or "first RealSense"
+        self.T = np.asarray(T_world_camera, dtype=np.float64)
+        self.origin = np.asarray(origin, dtype=np.float64)
+        self.lo, self.hi = np.asarray(crop_min, dtype=np.float64), np.asarray(crop_max, dtype=np.float64)
+        self.n_points = int(n_points)
+        self.floor = table_z + config.table_margin - self.origin[2]  # task-frame height of the table plane's top
+        self.pipeline = None
+        self.depth_scale = 0.0
+        self._rays: np.ndarray | None = None
+        self._latest: np.ndarray | None = None
+        self._error: BaseException | None = None
+        self._ready = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames = 0
+
+    @classmethod
+    def for_env(cls, config: RealSenseConfig, env) -> RealSenseDepthCamera:
+        """The camera that stands in for ``env``'s simulated one (its box, point count and task origin)."""
+        if config.extrinsics is None:
+            raise ValueError("robot.camera.extrinsics is not set: the camera's calibrated pose is needed")
+        cam = env.cam.config
+        return cls(config, load_extrinsics(config.extrinsics), env.task_origin, cam.crop_min, cam.crop_max,
+                   cam.n_points)
+
+    def start(self) -> None:
+        """Open the stream, read its intrinsics and depth scale, and start grabbing frames."""
+        rs, c = self.rs, self.config
+        rs_config = rs.config()
+        if c.serial:
+            rs_config.enable_device(c.serial)
+        rs_config.enable_stream(rs.stream.depth, c.width, c.height, rs.format.z16, c.fps)
+        self.pipeline = rs.pipeline()
+        profile = self.pipeline.start(rs_config)
+        self.depth_scale = float(profile.get_device().first_depth_sensor().get_depth_scale())
+        intr = profile.get_stream(rs.stream.depth).as_video_stream_profile().get_intrinsics()
+        if any(abs(float(k)) > 1e-9 for k in getattr(intr, "coeffs", ())):
+            raise RuntimeError(f"RealSense {self.address}: the depth stream has distortion coefficients "
+                               f"{list(intr.coeffs)}; only undistorted depth streams (D400) are supported")
+        self.set_intrinsics(intr.width, intr.height, intr.fx, intr.fy, intr.ppx, intr.ppy)
+        self._thread = threading.Thread(target=self._run, name="realsense", daemon=True)
+        self._thread.start()
+
+    def set_intrinsics(self, width: int, height: int, fx: float, fy: float, ppx: float, ppy: float) -> None:
+        """Pixel rays (z = 1) of the kept pixels in scan order."""
+        k = self.config.stride
+        v, u = np.mgrid[0:height:k, 0:width:k]
+        self._rays = np.stack([(u - ppx) / fx, (v - ppy) / fy, np.ones(u.shape)], axis=-1).reshape(-1, 3)
+
+    def points_from_depth(self, depth: np.ndarray) -> np.ndarray:
+        """A raw z16 depth image (height, width) → the (n_points, 3) float32 task-frame cloud."""
+        c = self.config
+        z = depth[:: c.stride, :: c.stride].reshape(-1).astype(np.float64) * self.depth_scale
+        keep = (z > c.min_depth) & (z < c.max_depth)
+        cam = self._rays[keep] * z[keep, None]
+        pts = cam @ self.T[:3, :3].T + (self.T[:3, 3] - self.origin)
+        pts = pts[(pts[:, 2] > self.floor) & ((pts >= self.lo) & (pts <= self.hi)).all(axis=1)]
+        return fit_points(pts, self.n_points)
+
+    def poll(self, timeout_ms: int = 1000) -> np.ndarray:
+        """Wait for the next frame and make it the latest cloud."""
+        frame = self.pipeline.wait_for_frames(timeout_ms).get_depth_frame()
+        cloud = self.points_from_depth(np.asanyarray(frame.get_data()))
+        self._latest = cloud  # one reference assignment: the loop's thread never sees a half-made cloud
+        self.frames += 1
+        self._ready.set()
+        return cloud
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.poll()
+            except Exception as e:  # handed to the control loop's thread at its next call
+                self._error = e
+                self._ready.set()
+                return
+
+    def __call__(self) -> np.ndarray:
+        if self._error is not None:
+            raise RuntimeError(f"RealSense {self.address}: frame grabbing failed: {self._error!r}") from self._error
+        if self._latest is None and not self._ready.wait(self.config.first_frame_timeout):
+            raise RuntimeError(f"RealSense {self.address}: no depth frame within {self.config.first_frame_timeout} s")
+        if self._latest is None:
+            raise RuntimeError(f"RealSense {self.address}: frame grabbing failed: {self._error!r}") from self._error
+        return self._latest
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self.pipeline is not None:
+            self.pipeline.stop()
+            self.pipeline = None
+
+
+__all__ = ["JOINT_OF_LEAP_MOTOR", "LEAP_MOTOR_OF_JOINT", "LeapHandDriver", "RealSenseConfig", "RealSenseDepthCamera",
+           "SoundDeviceMicrophones", "XArmDriver", "joints_from_leap", "leap_from_joints", "load_extrinsics"]

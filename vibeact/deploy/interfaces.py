@@ -103,8 +103,8 @@ class DepthCameraSource(Protocol):
     and the same frame as the task env's simulated camera, from the camera's latest frame (it may repeat a frame
     between two camera frames, as the env holds one for ``camera.every`` steps). It is called once per control
     step on the loop's thread and must return within a few milliseconds (grab frames on a thread of its own).
-    ``deploy(backend="real")`` refuses to run without one (``RealConfig.point_cloud``): the policies observe a
-    point cloud and a fixed simulated one would hide the object's motion from them.
+    ``deploy`` refuses the real backend without one (``--robot.camera.extrinsics`` or ``deploy(point_cloud=...)``):
+    the policies observe a point cloud and a fixed simulated one would hide the object's motion from them.
     """
 
     def __call__(self) -> np.ndarray:

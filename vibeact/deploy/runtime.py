@@ -1,19 +1,13 @@
-"""``deploy()``: a trained policy with the tactile estimator in the loop, on the simulated or the real rig.
+"""``deploy(cfg)``: a trained policy with the tactile estimator in the loop, on the simulated or the real rig.
 
-The signature maps one to one onto ``vibeact deploy`` flags (``--policy --estimator --backend --task
---tactile-source --episodes --record --repo-id --root --viz``). Sim backend: the task's gymnasium env is the
-robot (:class:`~vibeact.deploy.sim.SimRig`) and its contacts are heard through the synthetic rig's synthesizer
-(:class:`~vibeact.deploy.sim.SimMicrophones`): a policy trained on simulated tactile runs on estimated tactile
-(``tactile_source="estimated"``), on the env's own tactile (``"simulated"``) or without (``"none"``), and the
-summary has its success rate. Real backend: the xArm7, LEAP hand and microphones of
+:class:`DeployConfig` is the whole run (``vibeact deploy`` parses it with draccus: ``--backend=real
+--robot.arm_ip=... --record.dir=...``); objects that are not configuration (a policy or estimator in memory, a
+task env, a logger, a depth-camera callable) are keyword arguments of :func:`deploy`. Sim backend: the task's
+gymnasium env is the robot (:class:`~vibeact.deploy.sim.SimRig`), its contacts heard through the synthetic rig's
+synthesizer. Real backend: the xArm7, LEAP hand, microphones and RealSense camera of
 :mod:`vibeact.deploy.hardware`, paced at 1000/15 Hz. Either way the run can be recorded as a raw recording and
-ingested into a dataset (:mod:`vibeact.deploy.record`).
-
-Refused before anything moves: a ``--task`` / ``--variant`` that contradicts the policy zip's training config;
-``tactile_source="estimated"`` with a dense variant (the estimator has no contact output) or with ``smoother``
-and a ``dense+smoother`` policy (smoothed twice); on the real backend a random estimator or no depth camera
-(``RealConfig.point_cloud``). Real devices are released one by one (hold, then close, each on its own; the
-failures are collected and raised after all were released), also when one of them fails to open.
+ingested into a dataset (:mod:`vibeact.deploy.record`). What is refused, and why, is in ``docs/design.md``
+(deployment).
 """
 
 from __future__ import annotations
@@ -27,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from vibeact import schema
+from vibeact.deploy.hardware import RealSenseConfig
 from vibeact.deploy.interfaces import DepthCameraSource
 from vibeact.deploy.loop import TACTILE_SOURCES, ControlLoop, EpisodeResult, estimated_variant_error
 from vibeact.deploy.record import RunRecorder, ingest_run, partial_dir
@@ -41,15 +36,94 @@ VARIANT_OF_DIM = {0: "none", 4: "onset", 8: "onset+slip", 12: "full"}
 
 @dataclass
 class RealConfig:
-    """Devices of the real rig."""
+    """Devices of the real rig (``--robot.*``)."""
 
     arm_ip: str = "192.168.1.208"
     hand_port: str = "/dev/ttyUSB0"
     mic_device: int | str | None = None
     current_limit_ma: float = 350.0
-    #: The depth camera (:class:`~vibeact.deploy.interfaces.DepthCameraSource`: a callable returning the (N, 3)
-    #: task-frame points). Required by ``backend="real"``: every policy observes a point cloud.
-    point_cloud: DepthCameraSource | Callable[[], np.ndarray] | None = None
+    #: The RealSense depth camera (``--robot.camera.extrinsics=calib.json`` turns it on).
+    camera: RealSenseConfig = field(default_factory=RealSenseConfig)
+
+    def __post_init__(self) -> None:
+        if not self.arm_ip:
+            raise ValueError("robot.arm_ip is empty: give the xArm's address")
+        if not self.hand_port:
+            raise ValueError("robot.hand_port is empty: give the LEAP hand's serial port")
+        if not 0 < self.current_limit_ma <= 1000:
+            raise ValueError(f"robot.current_limit_ma {self.current_limit_ma}: expected (0, 1000] mA "
+                             "(LEAP's own value is 350)")
+
+
+@dataclass
+class RecordConfig:
+    """``--record.*``: write the run as a raw recording folder and optionally ingest it into a dataset."""
+
+    #: The run folder (must not exist, nor ``<dir>.partial``; written in chunks under ``<dir>.partial`` and renamed
+    #: at the end: a crash leaves ``<dir>.partial``; a robot run is not resumable, the ingest is).
+    dir: Path | None = None
+    #: With ``dir``: ingest the recording as this dataset at ``root``.
+    repo_id: str | None = None
+    root: Path | None = None
+
+    def __post_init__(self) -> None:
+        if (self.repo_id is None) != (self.root is None):
+            raise ValueError("record.repo_id and record.root go together (the dataset the recording is ingested "
+                             "into)")
+        if self.repo_id is not None and self.dir is None:
+            raise ValueError("record.repo_id/record.root need record.dir (the run folder that is ingested)")
+
+
+@dataclass
+class DeployConfig:
+    """One deployment run (``vibeact deploy --help`` lists every field)."""
+
+    #: SB3 zip written by :func:`vibeact.policy.ppo.save_ppo` (None: zero action). Its training config
+    #: (``ppo_config.task`` / ``ppo_config.tactile``) gives ``task`` and ``variant``; a contradiction is refused.
+    policy: str | None = None
+    #: TactileEstimator checkpoint folder or Hub id (None / "random": random weights, timing only; refused on
+    #: the real backend).
+    estimator: str | None = None
+    backend: str = "sim"
+    #: A task of ``vibeact.envs.TASKS`` (default: the policy's, else cube_rotation).
+    task: str | None = None
+    #: "estimated" (the legacy [b, m, e] variants only), "simulated" (sim only) or "none".
+    tactile_source: str = "estimated"
+    #: The policy's tactile observation variant (default: the policy zip's, else from its tactile input size).
+    variant: str | None = None
+    #: Smooth the estimated slip magnitude (refused with a dense+smoother policy: smoothed twice).
+    smoother: bool = False
+    episodes: int = 1
+    #: Control steps per episode (default: the env's).
+    episode_steps: int | None = None
+    #: Episode k resets with seed + k; also the synthesizer's seed.
+    seed: int = 0
+    #: Log each step to rerun.
+    viz: bool = False
+    #: torch.set_num_threads for the run (1 keeps the estimator's latency low next to the simulation).
+    torch_threads: int | None = 1
+    progress: bool = True
+    robot: RealConfig = field(default_factory=RealConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    record: RecordConfig = field(default_factory=RecordConfig)
+
+    def __post_init__(self) -> None:
+        from vibeact.envs import TASKS
+
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend {self.backend!r}: expected one of {BACKENDS}")
+        if self.tactile_source not in TACTILE_SOURCES:
+            raise ValueError(f"tactile_source {self.tactile_source!r}: expected one of {TACTILE_SOURCES}")
+        if self.backend == "real" and self.tactile_source == "simulated":
+            raise ValueError("tactile_source 'simulated' exists only with the sim backend")
+        if self.task is not None and self.task not in TASKS:
+            raise ValueError(f"task {self.task!r}: expected one of {tuple(TASKS)}")
+        if self.variant is not None and self.variant not in STREAM_FORM:
+            raise ValueError(f"variant {self.variant!r}: expected one of {tuple(STREAM_FORM)}")
+        if self.episodes < 1:
+            raise ValueError(f"episodes {self.episodes}: expected >= 1")
+        if self.episode_steps is not None and self.episode_steps < 1:
+            raise ValueError(f"episode_steps {self.episode_steps}: expected >= 1")
 
 
 @dataclass
@@ -221,9 +295,9 @@ def release_devices(devices, *, raise_errors: bool = True) -> list[str]:
     return msgs
 
 
-def _open_real_devices(real: RealConfig):
-    """The xArm, LEAP hand and microphones of ``real``; a device that fails to open releases the ones opened
-    before it (held and closed) and the error propagates."""
+def _open_real_devices(real: RealConfig, env, point_cloud):
+    """The xArm, LEAP hand, microphones and depth camera of ``real`` (``point_cloud``, when given, is the camera);
+    a device that fails to open releases the ones opened before it (held and closed) and the error propagates."""
     from vibeact.deploy import hardware
 
     opened: list = []
@@ -233,149 +307,102 @@ def _open_real_devices(real: RealConfig):
         hand = hardware.LeapHandDriver(real.hand_port, current_limit_ma=real.current_limit_ma)
         opened.append(hand)
         mic = hardware.SoundDeviceMicrophones(real.mic_device)
+        if point_cloud is None:
+            point_cloud = hardware.RealSenseDepthCamera.for_env(real.camera, env)
+            opened.append(point_cloud)
+            point_cloud.start()
     except BaseException:
         release_devices(opened, raise_errors=False)
         raise
-    return arm, hand, mic
+    return arm, hand, mic, point_cloud, tuple(opened)
+
+
+def _check_outputs(rec: RecordConfig) -> None:
+    if rec.dir is not None and Path(rec.dir).exists():
+        raise FileExistsError(f"{rec.dir}: the run folder already exists; it is never overwritten")
+    if rec.dir is not None and partial_dir(rec.dir).exists():
+        raise FileExistsError(RunRecorder.leftover_message(Path(rec.dir)))
+    if rec.root is not None and Path(rec.root).exists():
+        raise FileExistsError(f"{rec.root}: dataset root already exists; choose a new record.root")
 
 
 def deploy(
-    policy_path=None,
-    estimator_path=None,
-    backend: str = "sim",
-    task: str | None = None,
-    tactile_source: str = "estimated",
-    episodes: int = 1,
-    record_dir: str | Path | None = None,
-    repo_id: str | None = None,
-    root: str | Path | None = None,
-    viz: bool = False,
+    cfg: DeployConfig,
     *,
-    logger=None,
-    variant: str | None = None,
-    smoother: bool = False,
-    seed: int = 0,
-    episode_steps: int | None = None,
+    policy=None,
+    estimator=None,
     env=None,
-    real: RealConfig | None = None,
-    safety: SafetyConfig | None = None,
+    logger=None,
+    point_cloud: DepthCameraSource | Callable[[], np.ndarray] | None = None,
     dropouts=(),
-    torch_threads: int | None = 1,
-    progress: bool = True,
 ) -> DeploySummary:
     """Run a policy with the tactile estimator in the loop and return a :class:`DeploySummary`.
 
     Parameters
     ----------
-    policy_path
-        ``--policy``: an SB3 zip written by :func:`vibeact.policy.ppo.save_ppo`, an SB3 model, a callable
-        ``obs -> action``, or None (zero action). A zip's training config (``ppo_config.task`` /
-        ``ppo_config.tactile``, :func:`vibeact.policy.ppo.policy_task_and_variant`) gives the task and variant
-        when they are not given, and a given ``task`` / ``variant`` that contradicts it is refused.
-    estimator_path
-        ``--estimator``: a :class:`~vibeact.estimator.model.TactileEstimator` checkpoint folder (or Hub id), a
-        model, or None / ``"random"`` (random weights: for timing only; refused on the real backend).
-    backend
-        ``--backend``: ``"sim"`` or ``"real"``.
-    task
-        ``--task``: a task of :data:`vibeact.envs.TASKS` (ignored when ``env`` is given); default: the policy
-        zip's task, else ``cube_rotation``.
-    tactile_source
-        ``--tactile-source``: ``"estimated"`` (legacy ``[b, m, e]`` variants only: the estimator has no contact
-        output for the dense ones), ``"simulated"`` (sim only) or ``"none"``.
-    episodes
-        ``--episodes``.
-    record_dir
-        ``--record``: write the run as a raw recording folder here (:mod:`vibeact.deploy.record`: it must not
-        exist, nor its ``<run>.partial`` folder; written under ``<run>.partial`` in chunks and renamed at the
-        end). A run that crashes leaves ``<run>.partial`` (its complete chunks, for inspection): a robot run is
-        not resumable; the ingest into ``--root`` is.
-    repo_id, root
-        ``--repo-id``, ``--root``: with ``record_dir``, ingest the recording into a dataset at ``root``.
-    viz
-        ``--viz``: log each step to ``logger`` (default: :class:`vibeact.viz.live.LiveLogger`).
-    logger
-        Object with ``log_step(t, state, tactile, action, audio_block=None)``.
-    variant
-        The policy's tactile observation variant (default: the policy zip's, else from the policy's tactile
-        input size, else the env's, else "full").
-    smoother
-        Pass the estimated slip magnitude through the estimator's 4-stage causal smoother (refused with a
-        ``dense+smoother`` policy: its z is smoothed already).
-    seed
-        Episode ``k`` resets with ``seed + k``; also the synthesizer's seed.
-    episode_steps
-        Control steps per episode (default: the env's, 400).
+    cfg
+        The run (:class:`DeployConfig`, checked when it is made).
+    policy
+        A policy in memory instead of ``cfg.policy``: an SB3 model or a callable ``obs -> action``.
+    estimator
+        A :class:`~vibeact.estimator.model.TactileEstimator` instead of ``cfg.estimator``.
     env
-        A task env instance to use instead of ``task`` (tests, custom tasks).
-    real
-        Devices of the real backend (``real.point_cloud``, a depth-camera source, is required).
-    safety
-        Limits of the safety layer.
+        A task env instance to use instead of ``cfg.task`` (tests, custom tasks).
+    logger
+        Object with ``log_step(t, state, tactile, action, audio_block=None)`` (default with ``cfg.viz``:
+        :class:`vibeact.viz.live.LiveLogger`).
+    point_cloud
+        Real backend: the depth camera (a :class:`~vibeact.deploy.interfaces.DepthCameraSource`) instead of the
+        RealSense camera of ``cfg.robot.camera``.
     dropouts
         Sim backend: control steps (counted over the run) whose audio block is dropped (tests, drills).
-    torch_threads
-        ``torch.set_num_threads`` for the run (1 keeps the estimator's latency low next to the simulation).
-    progress
-        Show a progress bar.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend {backend!r}: expected one of {BACKENDS}")
-    if tactile_source not in TACTILE_SOURCES:
-        raise ValueError(f"tactile source {tactile_source!r}: expected one of {TACTILE_SOURCES}")
-    if backend == "real" and tactile_source == "simulated":
-        raise ValueError("tactile source 'simulated' exists only with the sim backend")
-    if (repo_id is None) != (root is None):
-        raise ValueError("--repo-id and --root go together (the dataset the recording is ingested into)")
-    if repo_id is not None and record_dir is None:
-        raise ValueError("--repo-id/--root need --record (the run folder that is ingested)")
-    if record_dir is not None and Path(record_dir).exists():
-        raise FileExistsError(f"{record_dir}: the run folder already exists; it is never overwritten")
-    if record_dir is not None and partial_dir(record_dir).exists():
-        raise FileExistsError(RunRecorder.leftover_message(Path(record_dir)))
-    if root is not None and Path(root).exists():
-        raise FileExistsError(f"{root}: dataset root already exists; choose a new --root")
-    real = real or RealConfig()
-    if backend == "real" and real.point_cloud is None:
-        raise ValueError("--backend real needs a depth camera: set RealConfig.point_cloud to a DepthCameraSource "
-                         "(a callable returning the (N, 3) task-frame points, vibeact.deploy.interfaces); every "
-                         "policy observes a point cloud, and a fixed simulated one would hide the object from it")
+    if not isinstance(cfg, DeployConfig):
+        raise TypeError(f"deploy() takes a DeployConfig, got {type(cfg).__name__}")
+    rec = cfg.record
+    _check_outputs(rec)
+    if cfg.backend == "real" and point_cloud is None and cfg.robot.camera.extrinsics is None:
+        raise ValueError("backend real needs a depth camera: give --robot.camera.extrinsics=CALIB.json (the "
+                         "RealSense camera's calibrated pose) or deploy(point_cloud=...), a DepthCameraSource "
+                         "(vibeact.deploy.interfaces); every policy observes a point cloud, and a fixed simulated one "
+                         "would hide the object from it")
+    task, variant = cfg.task, cfg.variant
+    policy_path = cfg.policy if policy is None else policy
+    estimator_path = cfg.estimator if estimator is None else estimator
     if _is_path(policy_path):
         if env is not None:
             task = task or _task_of_env(env)
         task, variant = _trained_on(policy_path, task, variant)
-    if variant is not None and variant not in STREAM_FORM:
-        raise ValueError(f"tactile variant {variant!r}: expected one of {tuple(STREAM_FORM)}")
-    if torch_threads:
+    if cfg.torch_threads:
         import torch
 
-        torch.set_num_threads(int(torch_threads))
+        torch.set_num_threads(int(cfg.torch_threads))
     notes: list[str] = []
     policy = _load_policy(policy_path)
     variant = variant or _policy_variant(policy) or (getattr(env, "tactile_variant", None) if env else None) or "full"
-    if tactile_source == "estimated":
-        if smoother and STREAM_FORM[variant] == "dense+smoother":
+    if cfg.tactile_source == "estimated":
+        if cfg.smoother and STREAM_FORM[variant] == "dense+smoother":
             raise ValueError(f"smoother=True with a {variant!r} policy would smooth the slip speed twice (the "
                              "variant's own causal smoother is part of its z): drop --smoother")
         why = estimated_variant_error(variant)
         if why is not None:
             raise ValueError(why)
-    model, note = _load_estimator(estimator_path, tactile_source, backend)
+    model, note = _load_estimator(estimator_path, cfg.tactile_source, cfg.backend)
     if note:
         notes.append(note)
-    estimator = None
-    if model is not None and tactile_source == "estimated":
+    streaming = None
+    if model is not None and cfg.tactile_source == "estimated":
         from vibeact.estimator.streaming import StreamingEstimator
 
-        estimator = StreamingEstimator(model, smoother=smoother)
+        streaming = StreamingEstimator(model, smoother=cfg.smoother)
     if env is None:
         task = task or "cube_rotation"
-        env = _make_env(task, variant, episode_steps, randomize=backend == "sim")
+        env = _make_env(task, variant, cfg.episode_steps, randomize=cfg.backend == "sim")
     else:
         env = env.unwrapped if hasattr(env, "unwrapped") else env
         task = _task_of_env(env)
-        if episode_steps is not None:
-            env.episode_steps = int(episode_steps)
+        if cfg.episode_steps is not None:
+            env.episode_steps = int(cfg.episode_steps)
     if env.tactile_variant != variant:
         raise ValueError(f"the env observes tactile variant {env.tactile_variant!r}, the policy {variant!r}")
     space = getattr(policy, "observation_space", None)
@@ -384,7 +411,7 @@ def deploy(
             if k not in space.spaces or space.spaces[k].shape != s.shape:
                 raise ValueError(f"{policy_path}: policy observation {k!r}: expected shape {s.shape} (the env's), "
                                  f"the policy has {space.spaces[k].shape if k in space.spaces else 'none'}")
-    if viz and logger is None:
+    if cfg.viz and logger is None:
         try:
             from vibeact.viz.live import LiveLogger
 
@@ -392,37 +419,36 @@ def deploy(
         except Exception as e:  # the viewer is optional
             warnings.warn(f"--viz: no live viewer ({e}); running without", RuntimeWarning, stacklevel=2)
             notes.append(f"viz unavailable: {e}")
-    safety_layer = SafetyLayer(safety, q_lo=env.q_lo, q_hi=env.q_hi)
+    safety_layer = SafetyLayer(cfg.safety, q_lo=env.q_lo, q_hi=env.q_hi)
 
     sim_rig = None
     devices: tuple = ()
-    if backend == "sim":
+    if cfg.backend == "sim":
         from vibeact.deploy.sim import SimMicrophones, SimRig
 
         sim_rig = SimRig(env)
         arm, hand = sim_rig.arm, sim_rig.hand
-        mic = SimMicrophones(sim_rig, seed=seed, dropouts=dropouts)
+        mic = SimMicrophones(sim_rig, seed=cfg.seed, dropouts=dropouts)
         point_cloud = None
     else:
-        env.reset(seed=seed)  # the shadow env (its model, ranges and action mapping)
-        point_cloud = real.point_cloud
-        arm, hand, mic = _open_real_devices(real)
-        devices = (arm, hand)
+        env.reset(seed=cfg.seed)  # the shadow env (its model, ranges and action mapping)
+        arm, hand, mic, point_cloud, devices = _open_real_devices(cfg.robot, env, point_cloud)
 
     recorder = None
     run_dir = None
     watchdog = Watchdog()
     try:
-        if record_dir is not None:
-            recorder = RunRecorder(record_dir, task=f"{task}: deployment, {tactile_source} tactile",
-                                   objects=env.object_names if backend == "sim" else (), truth=backend == "sim",
-                                   metadata={"backend": backend, "task": task, "tactile_source": tactile_source,
-                                             "variant": variant, "policy": str(policy_path), "seed": seed,
+        if rec.dir is not None:
+            recorder = RunRecorder(rec.dir, task=f"{task}: deployment, {cfg.tactile_source} tactile",
+                                   objects=env.object_names if cfg.backend == "sim" else (),
+                                   truth=cfg.backend == "sim",
+                                   metadata={"backend": cfg.backend, "task": task, "tactile_source": cfg.tactile_source,
+                                             "variant": variant, "policy": str(policy_path), "seed": cfg.seed,
                                              "estimator": str(estimator_path)})
-        loop = ControlLoop(env, arm, hand, mic, policy, estimator=estimator, tactile_source=tactile_source,
+        loop = ControlLoop(env, arm, hand, mic, policy, estimator=streaming, tactile_source=cfg.tactile_source,
                            safety=safety_layer, watchdog=watchdog, sim=sim_rig, point_cloud=point_cloud,
                            recorder=recorder, logger=logger)
-        results = loop.run(episodes, seed=seed, progress=progress)
+        results = loop.run(cfg.episodes, seed=cfg.seed, progress=cfg.progress)
         if recorder is not None:
             run_dir = recorder.finish()
     except BaseException:
@@ -432,15 +458,14 @@ def deploy(
         raise
     release_devices(devices)
     dataset_root = None
-    if run_dir is not None and root is not None:
-        ingest_run(run_dir, repo_id, root, progress=progress)
-        dataset_root = str(root)
-    summary = DeploySummary(
-        backend=backend, task=task, tactile_source=tactile_source, variant=variant, episodes=results,
+    if run_dir is not None and rec.root is not None:
+        ingest_run(run_dir, rec.repo_id, rec.root, progress=cfg.progress)
+        dataset_root = str(rec.root)
+    return DeploySummary(
+        backend=cfg.backend, task=task, tactile_source=cfg.tactile_source, variant=variant, episodes=results,
         loop=loop.stats.summary(), safety=dict(safety_layer.counts),
         watchdog_events=[e.to_json() for e in watchdog.events], audio=asdict(mic.stats),
         record_dir=str(run_dir) if run_dir is not None else None, dataset_root=dataset_root, notes=notes)
-    return summary
 
 
-__all__ = ["BACKENDS", "DeploySummary", "RealConfig", "deploy", "release_devices"]
+__all__ = ["BACKENDS", "DeployConfig", "DeploySummary", "RealConfig", "RecordConfig", "deploy", "release_devices"]

@@ -64,6 +64,17 @@ class SafetyConfig:
     tip_floor_z: float = TABLE_TOP_Z - 0.005
     dt: float = schema.CONTROL_DT
 
+    def __post_init__(self) -> None:
+        if self.limit_margin < 0:
+            raise ValueError(f"safety.limit_margin {self.limit_margin}: expected >= 0")
+        for name in ("max_step_arm", "max_step_hand", "max_velocity_arm", "max_velocity_hand", "dt"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"safety.{name} {getattr(self, name)}: expected > 0")
+        if len(self.workspace_lo) != 3 or len(self.workspace_hi) != 3 or not all(
+                a < b for a, b in zip(self.workspace_lo, self.workspace_hi, strict=True)):
+            raise ValueError(f"safety workspace box {self.workspace_lo}..{self.workspace_hi}: expected three "
+                             "coordinates each, lower below upper")
+
 
 @dataclass
 class SafetyEvent:

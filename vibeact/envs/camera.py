@@ -131,16 +131,22 @@ class DepthCamera:
         if noisy and nz.lateral_jitter > 0:
             pts += rng.standard_normal((n, 2)) @ (nz.lateral_jitter * self.rot[:, :2].T)
         pts = pts[((pts >= self._lo) & (pts <= self._hi)).all(axis=1)]
-        if out is None:
-            out = np.zeros((c.n_points, 3), dtype=np.float32)
-        n = len(pts)
-        if n == 0:
-            out[:] = 0.0
-        elif n >= c.n_points:
-            # an even spread over the image (rays are in scan order), with a random phase when noisy
-            start = int(rng.integers(0, n)) if noisy else 0
-            out[:] = pts[(start + (np.arange(c.n_points) * n) // c.n_points) % n]
-        else:
-            out[:n] = pts
-            out[n:] = pts[np.arange(c.n_points - n) % n]
-        return out
+        return fit_points(pts, c.n_points, out, rng)
+
+
+def fit_points(pts: np.ndarray, n_points: int, out: np.ndarray | None = None,
+               rng: np.random.Generator | None = None) -> np.ndarray:
+    """Cropped hits in scan order → exactly ``n_points`` float32 points (the real camera uses it too)."""
+    if out is None:
+        out = np.zeros((n_points, 3), dtype=np.float32)
+    n = len(pts)
+    if n == 0:
+        out[:] = 0.0
+    elif n >= n_points:
+        # an even spread over the image (rays are in scan order), with a random phase when noisy
+        start = int(rng.integers(0, n)) if rng is not None else 0
+        out[:] = pts[(start + (np.arange(n_points) * n) // n_points) % n]
+    else:
+        out[:n] = pts
+        out[n:] = pts[np.arange(n_points - n) % n]
+    return out
