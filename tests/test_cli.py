@@ -1,8 +1,14 @@
 import json
+import re
+import tomllib
+from pathlib import Path
+
+import pytest
 
 from vibeact.cli import main
 from vibeact.data.dataset import open_dataset
 from vibeact.data.example import write_example_session
+from vibeact.errors import VibeactDataError
 
 
 def test_ingest_info_split_delete_merge(tmp_path, capsys):
@@ -54,3 +60,98 @@ def test_deploy_sim_records_a_dataset(tmp_path, capsys):
     assert "success rate" in out and "missed 15 ms deadlines" in out
     ds = open_dataset("local/run", root)
     assert ds.num_episodes == 1
+
+
+# ── errors, --version, draccus deploy flags ────────────────────────────────────────────────────────────
+
+
+def _bad_arguments(tmp_path, ingested) -> dict[str, list[str]]:
+    """One bad argument per subcommand (a folder that holds nothing, an episode past the end, ...)."""
+    nowhere = str(tmp_path / "nowhere")
+    ds = ["--repo-id", ingested.repo_id, "--root", str(ingested.root)]
+    missing = ["--repo-id", "t/none", "--root", nowhere]
+    return {
+        "ingest": ["ingest", nowhere, "--repo-id", "t/x", "--root", str(tmp_path / "x")],
+        "info": ["info", *missing],
+        "push": ["push", *missing],
+        "split": ["split", *ds, "--split", "a=0,7", "--out", str(tmp_path / "splits")],
+        "delete": ["delete", *ds, "--episodes", "9", "--out", str(tmp_path / "del")],
+        "merge": ["merge", f"t/a@{ingested.root}", f"t/b@{nowhere}", "--out", str(tmp_path / "m"),
+                  "--out-repo-id", "t/m"],
+        "label": ["label", *missing],
+        "label-quality": ["label-quality", *missing],
+        "synth": ["synth", "--kind", "fixed-object", "--minutes", "-1", "--out", str(tmp_path / "synth")],
+        "viz": ["viz", *ds, "--episode", "99", "--save", str(tmp_path / "x.rrd")],
+        "deploy": ["deploy", "--task", "nope"],
+        "demo": ["demo", "--out", str(ingested.root / "meta" / "info.json")],
+        "validate": ["validate", *missing],
+        "attach-audio": ["attach-audio", *ds, "--from", nowhere],
+    }
+
+
+def test_every_subcommand_ends_bad_input_with_one_line_and_status_2(tmp_path, capsys, ingested):
+    from vibeact.cli import build_parser
+
+    cases = _bad_arguments(tmp_path, ingested)
+    commands = set(build_parser()._subparsers._group_actions[0].choices)
+    assert commands == set(cases), "every subcommand needs a bad-argument case here"
+    for name, argv in cases.items():
+        assert main(argv) == 2, name
+        err = capsys.readouterr().err
+        # progress bars may share stderr (they end in \r, not in a line of their own)
+        lines = [line.rpartition("\r")[2] for line in err.splitlines() if "error: " in line]
+        assert len(lines) == 1 and "Traceback" not in err, (name, err)
+        assert re.search(r"(^|\])error: \S", lines[0]), (name, err)
+    main(cases["deploy"])
+    assert "task 'nope': expected one of" in capsys.readouterr().err
+    main(cases["viz"])
+    assert "episode 99" in capsys.readouterr().err
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    with pytest.raises(ValueError, match="task 'nope'"):
+        main(["--debug", "deploy", "--task", "nope"])
+    with pytest.raises(VibeactDataError, match="no dataset here"):
+        main(["info", "--repo-id", "t/none", "--root", str(tmp_path), "--debug"])
+
+
+def test_version_is_the_packages(capsys):
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"vibeact {pyproject['project']['version']}"
+
+
+def test_deploy_flags_are_draccus_like_lerobot_record(tmp_path):
+    from vibeact.cli import parse_deploy_config
+
+    cfg = parse_deploy_config(["--backend=real", "--tactile_source=none", "--robot.arm_ip=10.0.0.7",
+                               "--robot.camera.serial=123", "--safety.max_step_arm=0.01",
+                               f"--record.dir={tmp_path / 'run'}", "--episodes=3"])
+    assert (cfg.backend, cfg.tactile_source, cfg.episodes) == ("real", "none", 3)
+    assert (cfg.robot.arm_ip, cfg.robot.hand_port, cfg.robot.camera.serial) == ("10.0.0.7", "/dev/ttyUSB0", "123")
+    assert cfg.safety.max_step_arm == 0.01 and cfg.record.dir == tmp_path / "run"
+    with pytest.raises(ValueError, match="record.repo_id and record.root go together"):
+        parse_deploy_config(["--record.dir=run", "--record.repo_id=a/b"])
+    with pytest.raises(ValueError, match="exists only with the sim backend"):
+        parse_deploy_config(["--backend=real", "--tactile_source=simulated"])
+    with pytest.raises(ValueError, match="safety.max_step_hand"):
+        parse_deploy_config(["--safety.max_step_hand=0"])
+    with pytest.raises(FileNotFoundError, match="no calibration file"):
+        parse_deploy_config([f"--robot.camera.extrinsics={tmp_path / 'calib.json'}"])
+
+
+def test_validate_and_attach_audio_commands(tmp_path, capsys, ingested):
+    lerobot_edit = pytest.importorskip("lerobot.scripts.lerobot_edit_dataset")
+    assert main(["validate", "--repo-id", ingested.repo_id, "--root", str(ingested.root)]) == 0
+    assert capsys.readouterr().out.strip().endswith(": ok")
+    edited = tmp_path / "edited"
+    lerobot_edit.edit_dataset(lerobot_edit.EditDatasetConfig(
+        operation=lerobot_edit.DeleteEpisodesConfig(episode_indices=[0]), repo_id=ingested.repo_id,
+        root=str(ingested.root), new_root=str(edited), new_repo_id="t/edited"))
+    assert main(["validate", "--repo-id", "t/edited", "--root", str(edited)]) == 2
+    assert "vibeact attach-audio" in capsys.readouterr().out
+    assert main(["attach-audio", "--repo-id", "t/edited", "--root", str(edited), "--from", str(ingested.root)]) == 0
+    assert "2 episodes re-attached" in capsys.readouterr().out
+    assert main(["validate", "--repo-id", "t/edited", "--root", str(edited)]) == 0
