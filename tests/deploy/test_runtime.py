@@ -157,3 +157,141 @@ def test_release_collects_every_failure():
     assert FakeDevice.log == [("hold", "arm"), ("close", "arm"), ("hold", "hand"), ("close", "hand")]
     with pytest.warns(RuntimeWarning, match="releasing the real rig"):
         assert len(release_devices(devs, raise_errors=False)) == 3
+
+
+# ── the RealSense depth camera, against a fake pyrealsense2 ──────────────────────────────────────────────
+
+W, H, F, PP = 64, 48, 120.0, (31.5, 23.5)
+CAM_HEIGHT, CUBE, SCALE = 0.6, 0.05, 0.001  # camera 0.6 m above the task origin, a 5 cm cube under it, z16 in mm
+
+
+def looking_down(origin):
+    """Camera above the task origin, optical axis down: its x is the world's x, its y the world's -y."""
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = np.asarray(origin) + [0.0, 0.0, CAM_HEIGHT]
+    return T
+
+
+def depth_image_and_cube_points():
+    """The z16 image of a table with a cube on it, and the task-frame points of the cube's top face (scan order),
+    by ray geometry: the pixel ray (du, dv, 1) meets the top face at depth CAM_HEIGHT - CUBE."""
+    depth = np.full((H, W), round(CAM_HEIGHT / SCALE), np.uint16)
+    top = CAM_HEIGHT - CUBE
+    points = []
+    for v in range(H):
+        for u in range(W):
+            x, y = (u - PP[0]) / F * top, -(v - PP[1]) / F * top
+            if abs(x) <= CUBE / 2 and abs(y) <= CUBE / 2:
+                depth[v, u] = round(top / SCALE)
+                points.append((x, y, CUBE))
+    return depth, np.array(points)
+
+
+def fake_realsense(depth, coeffs=(0.0,) * 5):
+    import types
+
+    rs = types.ModuleType("pyrealsense2")
+    rs.stream = types.SimpleNamespace(depth="depth")
+    rs.format = types.SimpleNamespace(z16="z16")
+    log = {"enabled": [], "device": None, "frames": 0, "stopped": False}
+    ns = types.SimpleNamespace
+
+    class Config:
+        def enable_device(self, serial):
+            log["device"] = serial
+
+        def enable_stream(self, *args):
+            log["enabled"].append(args)
+
+    class Pipeline:
+        def start(self, config):
+            intr = ns(width=W, height=H, fx=F, fy=F, ppx=PP[0], ppy=PP[1], coeffs=list(coeffs))
+            stream = ns(as_video_stream_profile=lambda: ns(get_intrinsics=lambda: intr))
+            sensor = ns(get_depth_scale=lambda: SCALE)
+            return ns(get_device=lambda: ns(first_depth_sensor=lambda: sensor), get_stream=lambda s: stream)
+
+        def wait_for_frames(self, timeout_ms):
+            import time
+
+            time.sleep(0.002)
+            log["frames"] += 1
+            return ns(get_depth_frame=lambda: ns(get_data=lambda: depth))
+
+        def stop(self):
+            log["stopped"] = True
+
+    rs.config, rs.pipeline = Config, Pipeline
+    return rs, log
+
+
+@pytest.fixture()
+def calibration(tmp_path):
+    from vibeact.clone.scene import TABLE_TOP_Z
+
+    origin = (0.45, 0.0, TABLE_TOP_Z)
+    path = tmp_path / "calib.json"
+    path.write_text(json.dumps({"T_world_camera": looking_down(origin).tolist()}))
+    return path, origin
+
+
+def test_realsense_cloud_is_the_cube_in_the_task_frame(monkeypatch, calibration, touch_env):
+    import sys
+
+    from vibeact.deploy.hardware import RealSenseConfig, RealSenseDepthCamera
+
+    depth, cube = depth_image_and_cube_points()
+    rs, log = fake_realsense(depth)
+    monkeypatch.setitem(sys.modules, "pyrealsense2", rs)
+    path, origin = calibration
+    touch_env.task_origin = origin
+    cfg = RealSenseConfig(extrinsics=path, serial="f123", width=W, height=H, stride=1)
+    cam = RealSenseDepthCamera.for_env(cfg, touch_env)
+    cam.start()
+    try:
+        cloud = cam()
+    finally:
+        cam.close()
+    assert log["device"] == "f123" and log["enabled"] == [("depth", W, H, "z16", 30)] and log["stopped"]
+    n = touch_env.cam.config.n_points
+    assert cloud.shape == (n, 3) and cloud.dtype == np.float32
+    assert 0 < len(cube) < n  # the table is dropped: only the cube's top face, in scan order, then repeats of it
+    np.testing.assert_allclose(cloud[: len(cube)], cube, atol=1e-6)
+    np.testing.assert_allclose(cloud[len(cube):], cube[np.arange(n - len(cube)) % len(cube)], atol=1e-6)
+
+
+def test_realsense_refuses_distortion_bad_calibration_and_a_missing_sdk(monkeypatch, calibration, tmp_path):
+    import sys
+
+    from vibeact.deploy.hardware import RealSenseConfig, RealSenseDepthCamera, load_extrinsics
+    from vibeact.errors import VibeactDataError
+
+    path, origin = calibration
+    rs, _ = fake_realsense(depth_image_and_cube_points()[0], coeffs=(0.1, 0, 0, 0, 0))
+    monkeypatch.setitem(sys.modules, "pyrealsense2", rs)
+    cam = RealSenseDepthCamera(RealSenseConfig(), load_extrinsics(path), origin, (-1, -1, -1), (1, 1, 1), 16)
+    with pytest.raises(RuntimeError, match="distortion"):
+        cam.start()
+    skewed = tmp_path / "skewed.json"
+    skewed.write_text(json.dumps({"T_world_camera": (np.eye(4) * [2, 1, 1, 1]).tolist()}))
+    with pytest.raises(VibeactDataError, match=r"skewed\.json.*not a rotation"):
+        load_extrinsics(skewed)
+    monkeypatch.setitem(sys.modules, "pyrealsense2", None)
+    with pytest.raises(ImportError, match=r"vibeact\[real\]"):
+        RealSenseDepthCamera(RealSenseConfig(), np.eye(4), origin, (-1, -1, -1), (1, 1, 1), 16)
+
+
+def test_real_deploy_opens_and_releases_the_configured_camera(monkeypatch, calibration, touch_env):
+    import sys
+
+    from vibeact.deploy.hardware import RealSenseConfig
+    from vibeact.deploy.runtime import RealConfig
+
+    rs, log = fake_realsense(depth_image_and_cube_points()[0])
+    monkeypatch.setitem(sys.modules, "pyrealsense2", rs)
+    patch_devices(monkeypatch)
+    path, _ = calibration
+    cfg = DeployConfig(backend="real", tactile_source="none", progress=False,
+                       robot=RealConfig(camera=RealSenseConfig(extrinsics=path, width=W, height=H)))
+    summary = deploy(cfg, env=touch_env)
+    assert summary.loop["steps"] >= 1 and log["frames"] >= 1 and log["stopped"]
