@@ -52,9 +52,8 @@ def test_ingest_info_split_delete_merge(tmp_path, capsys):
 
 def test_deploy_sim_records_a_dataset(tmp_path, capsys):
     root = tmp_path / "run_ds"
-    rc = main(["deploy", "--task", "cube_rotation", "--tactile-source", "simulated", "--episodes", "1",
-               "--episode-steps", "12", "--record", str(tmp_path / "run"), "--repo-id", "local/run",
-               "--root", str(root)])
+    rc = main(["deploy", "--task=cube_rotation", "--tactile_source=simulated", "--episodes=1", "--episode_steps=12",
+               f"--record.dir={tmp_path / 'run'}", "--record.repo_id=local/run", f"--record.root={root}"])
     assert rc == 0
     out = capsys.readouterr().out
     assert "success rate" in out and "missed 15 ms deadlines" in out

@@ -1,81 +1,11 @@
 """Vibro-acoustic synthesizer of the synthetic rig: eight fingertip piezo channels from the world's truth.
 
-Physical story
---------------
-Two piezo microphones are glued inside each LEAP fingertip and pick up structure-borne vibration. The world
-simulation drives :class:`VibroSynth` with its true per-finger contact state every physics step (1 kHz) and
-gets back 48 samples per step of 8 channels at 48 kHz (``schema.MICROPHONES`` order), in full-scale units.
-What a microphone hears, per step:
-
-* **contact onsets** — when a finger's contact turns on, an impact whose peak grows with the approach
-  (normal closing) speed excites the finger's 3-5 damped resonant modes (0.5-12 kHz, amplitude decay time
-  2-30 ms). Each microphone sees the modes with its own gains and phases. Faster impacts are shorter, so
-  they are also brighter (higher modes excited more), and the attack lasts the impact's duration.
-* **sliding** — band-limited friction noise whose RMS grows with slip speed and normal force and whose band
-  moves up with speed; stick-slip clicks (random impulsive trains, a short burst of the finger's modes) whose
-  rate peaks at low speeds (about 1-10 mm/s); a texture tone at ``slip speed x spatial frequency`` with
-  harmonics.
-* **servos and gears** — motor noise on all channels growing with the 23 joint speeds (a finger's own
-  joints couple strongly into its microphones, the other fingers' joints weakly, the arm's joints weakly into
-  all of them) and a gear-mesh tone per joint group (arm, index, middle, ring, thumb) at a frequency
-  proportional to the group's fastest joint.
-* **cross-talk** — each finger's contact sounds reach the other fingers' microphones attenuated (by finger
-  distance), low-passed and slightly delayed.
-* **microphone chain** — per-microphone gain and mounting transfer function (second-order high-pass,
-  peaking EQ at a mounting resonance, first-order low-pass), then a white noise floor.
-  :func:`quantize` turns the result into 24-bit integers (clipping and counting the clipped fraction).
-
-Levels (full scale = 1): noise floor about -70 dBFS RMS; sliding at 20 mm/s and 1 N about -30..-20 dBFS RMS
-on that finger; onsets about -20..-14 dBFS peak at 0.1 m/s approach, softly saturating at -10..-6 dBFS;
-servo noise about -50..-40 dBFS per hand joint at 1 rad/s. Every number is a field of :class:`SynthParams`
-with a documented range (:data:`RANGES`); :meth:`SynthParams.sample` draws a new setting per session.
-
-How it is computed (and why it is fast)
----------------------------------------
-No per-sample Python work and no IIR filtering at run time (``scipy.signal`` is used only at construction);
-the hot arrays are float32. Per block of steps (a call, or 256 steps of a longer call):
-
-* **noise** (friction, servo, floor, and the cross-talk of friction noise) is synthesised per physics step in
-  the frequency domain: for every step and microphone the power spectrum is a non-negative mix of
-  precomputed component spectra (4 friction bands direct and cross-talked, arm and hand servo noise, each
-  already multiplied by the microphone's mounting response ``|H(f)|^2``) plus the flat floor, the mix weights
-  being the step's levels. A 64-sample frame (one step plus 16 samples of overlap) is made by shaping a white
-  spectrum (one of 2048 white-noise frames of the session, picked at random per step and microphone), inverse
-  FFT, a square-root-Tukey window and overlap-add at a hop of one step. The window is power complementary,
-  so the noise variance is exactly the mixed spectrum's mean; a level change takes effect within its step and
-  cross-fades over 16 samples.
-* **onsets and stick-slip clicks** are events: their 8-channel responses (modes, attack, cross-talk with its
-  delay and low-pass, mounting EQ and microphone gain) are precomputed per finger with ``sosfilt`` and added
-  into a pending buffer at the event's sample (a sub-step offset drawn per event), one event after the other
-  in time order.
-* **tones** (texture and gear) are wavetable oscillators with 32-bit integer phase accumulators, amplitude
-  held per step, and a per-step, per-microphone gain from the mounting response at the fundamental (zero
-  where the top harmonic would pass 20 kHz, so nothing aliases).
-
-Determinism and chunking: the same params, seed and inputs give the same bytes. Rendering ``K`` steps in one
-call or split into several calls (any split) gives the same samples bit for bit: every random number is drawn
-per physics step in a fixed order (``PER_STEP_UNIFORMS`` uniforms per step from one PCG64 stream), all state is
-carried between calls, every floating-point reduction is per step with shapes independent of ``K``, integer
-phases are exact, and each pending-buffer sample receives its event contributions in time order.
-
-Speed: run the rig with ``OPENBLAS_NUM_THREADS=1``. Short calls are dominated by numpy's per-operation
-overhead: rendering 150 or more steps per call costs about half as much per simulated second as 15-step
-calls (numbers in :class:`VibroSynth`).
-
-Simplifications (known)
------------------------
-* Noise is incoherent between channels: the two microphones of a finger, and the cross-talk of friction noise
-  into other fingers, carry independent noise with the right spectra and levels (the cross-talk delay only
-  matters for coherent sounds and is applied to onsets and clicks; tones get it as a phase-free gain).
-* Noise spectra have the frame's resolution (750 Hz bins, smoothed by the window); the mounting EQ is
-  applied to noise as a magnitude response and to tones as a gain at the fundamental (harmonics get the
-  fundamental's EQ gain). Tone amplitude changes in steps of 1 ms.
-* One gear-mesh tone per joint group (arm, each finger) driven by the group's fastest joint, not one per
-  joint; servo noise level sums all 23 joints.
-* Contact release makes no sound; normal force does not change the friction band, only its level. Slip below
-  ``SLIP_MIN``, force below ``FORCE_MIN`` and joint speeds below ``JOINT_SPEED_MIN`` count as zero.
-* The modal responses are truncated at about 7 decay times of the slowest mode (at most 200 ms), weaker
-  events earlier (where their tail falls a factor 4 below the weakest microphone's floor).
+:class:`VibroSynth` is driven by the world simulation with the true per-finger contact state every physics step
+(1 kHz) and returns 48 samples per step of 8 channels at 48 kHz (``schema.MICROPHONES`` order, full scale 1):
+contact onsets, sliding noise, stick-slip clicks and texture tones, servo noise and gear tones, cross-talk and
+the microphone chain. Every level is a field of :class:`SynthParams` with a documented range (:data:`RANGES`).
+The same params, seed and inputs give the same bytes however the steps are split into calls. The physical
+model, how it is computed, its levels and its known simplifications are in ``docs/audio_synth.md``.
 """
 
 from __future__ import annotations

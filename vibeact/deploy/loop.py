@@ -69,7 +69,7 @@ def estimated_variant_error(variant: str) -> str | None:
             "onset pulse e and slip presence b both fall to 0 within ~45 ms of a steady grasp, so the policy "
             "would see the object let go). The paper's estimator feeds the legacy [b, m, e] variants ('none', "
             "'onset', 'onset+slip', 'full'); deploy a policy trained on one of those, or use "
-            "--tactile-source simulated / none")
+            "--tactile_source=simulated / none")
 
 
 def as_policy(policy) -> Callable[[dict], np.ndarray] | None:

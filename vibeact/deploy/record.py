@@ -105,7 +105,7 @@ class RunRecorder:
         self.final = Path(out_dir)
         if self.final.exists():
             raise FileExistsError(f"{self.final}: the run folder already exists; it is never overwritten "
-                                  "(choose a new --record folder)")
+                                  "(choose a new --record.dir folder)")
         self.tmp = partial_dir(self.final)
         if self.tmp.exists():
             raise FileExistsError(self.leftover_message(self.final))
@@ -139,7 +139,7 @@ class RunRecorder:
         return (f"{tmp}: the partial folder of an earlier run recorded to {final} that did not finish (it crashed "
                 f"or was interrupted; {tmp / PROGRESS_FILE} lists its episodes). A robot run cannot be "
                 f"resumed: the robot's state is gone. Inspect it if useful, then delete {tmp} or record under a new "
-                "--record folder")
+                "--record.dir folder")
 
     # ── audio ──
     def _write(self, x: np.ndarray) -> None:

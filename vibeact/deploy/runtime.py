@@ -238,8 +238,8 @@ def _load_estimator(estimator_path, tactile_source: str, backend: str):
         if tactile_source != "estimated":
             return None, None
         if backend == "real":
-            raise ValueError("--backend real with --tactile-source estimated needs a trained estimator checkpoint "
-                             "(--estimator DIR or Hub id): a randomly initialised estimator would feed the policy "
+            raise ValueError("--backend=real with --tactile_source=estimated needs a trained estimator checkpoint "
+                             "(--estimator=DIR or Hub id): a randomly initialised estimator would feed the policy "
                              "noise on the robot")
         note = "no estimator checkpoint given: a randomly initialised estimator (for timing only)"
         warnings.warn(note, RuntimeWarning, stacklevel=3)

@@ -3,82 +3,11 @@
 :class:`StreamingEstimator` wraps a trained :class:`~vibeact.estimator.model.TactileEstimator`. Audio arrives in
 blocks of any length (``push``); at every control step ``step`` returns the tactile vector of the last 200 ms
 (schema.TACTILE_NAMES layout, ``[b, m, e]`` per finger, threshold 0.5), optionally with the slip magnitude
-passed through :mod:`vibeact.tactile`'s 4-stage causal smoother.
-
-How it stays cheap
-------------------
-A batch forward recomputes 19 STFT frames and all 19 time columns of every layer each step, although only
-one or two STFT frames (hop 512 = 10.7 ms, step 15 ms) are new. Here
-
-* log-mel frames live on a **fixed hop grid of the absolute sample clock** (frame ``k`` centred on stream
-  sample ``512 k``; samples before the stream start are zeros, like the training pad). A frame is computed
-  once its 2048-sample support has arrived ("final"; at the next ``step``, or in ``push`` when a large block
-  would push its samples out of the ring buffer). The newest frames, whose support reaches past the last
-  sample, are recomputed at each step with torchaudio's reflect padding about the last sample, exactly as the
-  batch transform pads a window's right edge ("tentative"). A step uses the 19 grid frames whose centres are
-  ``<= s - 384`` (``s`` = samples received): the batch window ending at ``s`` has its last frame there.
-* every layer's time columns are cached as **left-valid, right-zero-padded** convolutions over the last 26
-  grid frames (19 + the 7 frames of left context of the three 3×3 convs and the two k5 temporal convs). A
-  column is recomputed only while a frame it depends on is tentative or new, or while it is within reach of
-  the right-edge zero padding (1, 2, 3, 5, 7 columns for the five layers): about 4–7 of the 19 columns of
-  each expensive layer per step.
-* ``left_edge="batch"`` (default) also recomputes, each step, the window's left-edge columns the way the
-  batch model sees them (first two frames reflect-padded about the window start, zero padding left of every
-  layer: 3, 4, 5, 7, 9 columns), from the cached columns to their right, in the same conv call as the right
-  edge. ``left_edge="stream"`` skips that (the first ~9 columns then see real older audio instead of the
-  batch padding): about a third faster, but further from what the model was trained on.
-* eval BatchNorm is folded into the convs, dropout is gone; the four fingers' subnetworks run as one
-  grouped conv per layer (groups = fingers, the two microphones as the batch; the two temporal convs as
-  (5, 1) convs over a mel axis of length 1), all in one channels-last layout, so no layer reorders its
-  input. Where torch has them, the convs are oneDNN's ``mkldnn::_convolution_pointwise`` with the ReLU (and
-  for the conv blocks the bias) fused and the weights **reordered once** into oneDNN's blocked layout by
-  ``mkldnn::_reorder_convolution_weight`` (``conv2d`` reorders them on every call, which cost about a third
-  of the conv time); otherwise plain ``conv2d`` + ReLU (same numbers; probed at construction). The temporal
-  convs add their bias after the conv's bfloat16 rounding, as a bf16 matmul + bias add would. Frequency
-  max-pooling is the elementwise max of the even and odd mel columns (``max_pool2d`` on bf16 channels-last
-  was a slow path), the mel average a sum whose 1/8 is folded into the next weights. Matmuls in bfloat16
-  where the CPU has native bf16 (AMX / AVX512-BF16, ``precision="auto"``), otherwise float32.
-* each layer's cached columns live in a longer preallocated store: a step moves the view by the grid shift
-  and writes only its new columns (no copy of the unchanged ones); the log-mel frames likewise sit in one
-  tensor indexed by grid frame, so the 26 input frames are a view. Audio is a linear buffer (compacted when
-  full) holding at least the last 200 ms plus one hop (the left-edge frames may start up to 511 samples
-  before the 200 ms window), so frames are strided views windowed straight into one preallocated tensor
-  and the amplitude window is a slice. Attention pooling, gates and heads (a few tiny matmuls) run in
-  numpy, where they cost less than torch's per-op dispatch.
-* features: the mel filterbank is banded, so the power-to-mel matmul runs as three matmuls over blocks of
-  filters and the bins they touch (a third of the dense work; same sums up to float32 order); the two
-  reflected left-edge frames are windowed from two slices each instead of an index gather; the amplitude
-  scalars' length-9600 rfft is scipy's pocketfft where installed (torch's otherwise), and their >2 kHz
-  Parseval sum runs over those bins only. Those are the same arithmetic as
-  :func:`vibeact.audio.features.amplitude_scalars`: a cheaper route via the already computed STFT frames is
-  not (Hann-windowed 2048-sample frames do not partition a rectangular 9600-sample window's spectrum).
-
-Measured and not kept (one core, bfloat16, thread CPU time): the left- and right-edge columns as the batch
-dimension of one conv call per layer (batch 4, each part padded to the longer, weights packed for that
-shape) instead of side by side along time: 12-18 % fewer conv FLOPs, but oneDNN at these sizes is not
-FLOP-bound: the conv blocks within noise (-0.01 ms), the temporal convs 0.02 ms slower each; two separate
-conv calls were slower still (0.05-0.1 ms per layer). The temporal convs as im2col + batched bf16 matmul:
-0.08 ms slower per layer. ``torch.compile`` (CPU inductor) of the five-layer chain (fixed shapes): with prepacked
-convs it fails (``add_relu`` has no bfloat16 kernel); with plain ``conv2d`` it compiles in ~60 s on this
-machine and runs no faster than eager (2.0 ms vs 2.0 ms), i.e. twice the prepacked eager path's time.
-
-Agreement with the batch model (the stated bound)
--------------------------------------------------
-With ``left_edge="batch"`` the stream *is* the batch model on steps where ``s - 9600`` is a multiple of 512
-(the two frame grids coincide): every output within :data:`ALIGNED_TOLERANCE` (float32: 1e-3, measured ~2e-5;
-bfloat16: 0.1, measured 0.044 on the test model, the bf16 matmul rounding). On other steps the frame grid is
-up to 511 samples (10.7 ms, less than one control step) earlier than the batch window's, and the outputs
-differ as much as the batch model's own output changes over such a shift. :data:`PROB_BOUND` states, and the
-tests enforce, the distribution of |p_stream - p_batch| over all steps of a stream for slip and onset
-probabilities: median <= 0.03, 95th percentile <= 0.15, max <= 0.5, identical decisions on >= 93 % of (step,
-finger) pairs — measured on a random model with non-trivial BatchNorm statistics, fitted feature statistics
-and heads rescaled so probabilities spread over (0, 1): median 0.01/0.01, p95 0.09/0.10, max 0.17/0.38,
-agreement 97.7/96.8 % (slip/onset, float32; bfloat16: median 0.02/0.013, p95 0.08/0.13, max 0.16/0.45,
-agreement 98.0/94.8 %; the bf16 tail depends on the rounding pattern: adding the temporal convs' bias before
-the bf16 rounding instead of after it gave onset p95 0.156 and max 0.53 on the same model); over the same
-audio the batch model itself moves by a median 0.034 and at most 0.31 per control step. The bound is not a
-guarantee for every trained model (sharply impulse-driven outputs such as onset move most with the grid
-phase). Block sizes given to ``push`` do not change the results beyond float32 rounding (~1e-6).
+passed through :mod:`vibeact.tactile`'s 4-stage causal smoother. Log-mel frames and every layer's time
+columns are cached on a fixed hop grid so a step recomputes only what new audio changed; with
+``left_edge="batch"`` it matches the batch model within :data:`ALIGNED_TOLERANCE` on aligned steps and within
+:data:`PROB_BOUND` on the others. How, what was measured and not kept, and the agreement bound:
+``docs/streaming_estimator.md``.
 """
 
 from __future__ import annotations

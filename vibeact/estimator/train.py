@@ -6,7 +6,7 @@ Stages (``TrainConfig.stage``)
 ``"finetune"``  from the ``init_from`` checkpoint (weights and feature statistics), lr 3e-5
 ``"joint"``     ``dataset`` and ``finetune_dataset`` together, from scratch, lr 3e-4
 
-Everything else follows the paper (``docs``/DESIGN.md): AdamW, cosine decay of the learning rate per optimizer
+Everything else follows the paper (``docs/design.md``): AdamW, cosine decay of the learning rate per optimizer
 step to 0 over all epochs, 100 epochs, threshold 0.5, :class:`~vibeact.estimator.losses.TactileLoss`.
 
 Data
