@@ -277,7 +277,7 @@ def test_assets_dir_is_the_package_folder() -> None:
     if "VIBEACT_ASSETS" not in os.environ:
         import vibeact
 
-        assert ASSETS_DIR == Path(vibeact.__file__).resolve().parent / "assets"
+        assert Path(vibeact.__file__).resolve().parent / "assets" == ASSETS_DIR.resolve()
     assert (ASSETS_DIR / "xarm7.xml").is_file() and (ASSETS_DIR / "leap_right.xml").is_file()
 
 
