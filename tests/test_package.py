@@ -42,6 +42,9 @@ write_example_session(work / "raw" / "s0", seconds=1.5, episodes=1, seed=3)
 ingest([work / "raw"], "local/wheel", work / "ds", progress=False)
 report = label_dataset(open_dataset("local/wheel", work / "ds"), work / "labelled", progress=False)
 labelled = open_dataset("local/wheel", report.root)
+from vibeact.data.validate import validate_dataset
+
+valid = validate_dataset(report.root)
 
 ours = {name: getattr(m, "__file__", None) for name, m in sys.modules.items() if name.split(".")[0] == "vibeact"}
 print(json.dumps({
@@ -50,6 +53,7 @@ print(json.dumps({
     "bodies": scene.model.nbody,
     "obs_keys": sorted(obs),
     "labelled": labelled.has_labels,
+    "valid": [valid.ok, valid.table()],
     "frames": labelled.num_frames,
     "modules": ours,
     "repo_on_path": [p for p in sys.path if p and Path(p).resolve() == repo],
@@ -97,6 +101,7 @@ def test_the_wheel_builds_a_scene_makes_an_env_and_labels_from_outside_the_repo(
     assert got["bodies"] > 20 and "point_cloud" in got["obs_keys"]
     # 1.5 s at 100 fps, one episode: the labelled dataset keeps every frame
     assert got["labelled"] and got["frames"] > 100
+    assert got["valid"][0], got["valid"][1]  # labels with their provenance, audio spans inside the files
 
     cli = subprocess.run([sys.executable, "-P", "-m", "vibeact.cli", "--version"], cwd=work, env=env,
                          capture_output=True, text=True, timeout=300)
