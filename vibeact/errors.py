@@ -43,3 +43,11 @@ class IngestError(VibeactDataError):
 
 class SchemaMismatchError(VibeactDataError):
     """A dataset or checkpoint written with an incompatible schema or microphone layout."""
+
+
+class DatasetBusyError(VibeactDataError):
+    """A dataset root another job is writing (its lock is held); ``holder`` says who holds it."""
+
+    def __init__(self, message: str, *, file: str | Path, holder: object | None = None) -> None:
+        super().__init__(message, file=file)
+        self.holder = holder

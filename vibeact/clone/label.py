@@ -29,7 +29,8 @@ from vibeact import schema, tactile
 from vibeact.clone.replay import ContactExtractor, ReplayParams, replay_episode, replay_scene
 from vibeact.clone.scene import ObjectPlacement, RigConfig, Scene, build_scene
 from vibeact.data.dataset import VibeactDataset
-from vibeact.data.meta import atomic_write_json, bump_minor
+from vibeact.data.lock import locks_output
+from vibeact.data.meta import atomic_write_json
 from vibeact.data.writer import EpisodeData, write_dataset
 from vibeact.errors import VibeactDataError
 from vibeact.metrics import rising_edges
@@ -136,6 +137,7 @@ def _summary(staging: Path, episodes: int) -> list[dict]:
     return rows
 
 
+@locks_output("label", lambda ds, out=None, **_: ds.next_version_root(out))
 def label_dataset(
     ds: VibeactDataset,
     out: str | Path | None = None,
@@ -154,8 +156,7 @@ def label_dataset(
     """
     t0 = time.perf_counter()
     rig, replay, params = rig or RigConfig(), replay or ReplayParams(), params or tactile.TactileParams()
-    version = bump_minor(ds.meta.content_version)
-    out = Path(out) if out is not None else ds.root.with_name(f"{ds.root.name}_v{version}")
+    out = ds.next_version_root(out)
     if out.exists():
         raise FileExistsError(f"{out}: output root already exists; choose another --out")
     objects = ds.objects

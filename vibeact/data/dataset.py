@@ -9,7 +9,7 @@ import numpy as np
 
 from vibeact import schema
 from vibeact.audio.storage import AudioReader
-from vibeact.data.meta import VibeactMeta
+from vibeact.data.meta import VibeactMeta, bump_minor
 from vibeact.errors import VibeactDataError
 
 
@@ -106,6 +106,13 @@ class VibeactDataset:
                                                       "task_index")]
         cols = self.columns(keys, [episode])
         return {k: v.reshape(len(v), -1) for k, v in cols.items()}
+
+    def next_version_root(self, out: str | Path | None = None) -> Path:
+        """``out``, or by default ``<root>_v<next content version>`` beside this dataset (where a job that
+        makes a new version of it, such as labelling, writes)."""
+        if out is not None:
+            return Path(out)
+        return self.root.with_name(f"{self.root.name}_v{bump_minor(self.meta.content_version)}")
 
     def audio_window(self, episode: int, timestamp: float, duration: float = schema.AUDIO_WINDOW_S):
         """See :meth:`AudioReader.window`."""

@@ -17,6 +17,7 @@ from huggingface_hub import CommitOperationAdd, HfApi
 from huggingface_hub.errors import RevisionNotFoundError
 
 from vibeact import schema
+from vibeact.data.lock import locks_output
 from vibeact.data.meta import VibeactMeta
 from vibeact.errors import VibeactDataError
 
@@ -71,6 +72,7 @@ def plan_push(root: str | Path, repo_id: str) -> PushPlan:
     )
 
 
+@locks_output("push", lambda root, *args, **kwargs: root)
 def push_dataset(
     root: str | Path,
     repo_id: str,

@@ -10,7 +10,8 @@ Each session is checked and staged on its own (``.<root>.ingest/session-NNNN``, 
 complete); the dataset is assembled from the staged sessions under a temporary root and renamed into
 place. A failed or interrupted ingest leaves no dataset root behind, and running the same command again
 resumes: a staged session is reused when its source folder and files (names, sizes, modification times)
-are unchanged, and staged again otherwise, so fixing one bad session re-stages only that one.
+are unchanged, and staged again otherwise, so fixing one bad session re-stages only that one. The whole
+ingest holds the root's lock (:mod:`vibeact.data.lock`): a second ingest into the same root is refused.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from tqdm import tqdm
 
 from vibeact import schema
 from vibeact.audio.storage import StoredAudio, store_audio
+from vibeact.data.lock import locks_output
 from vibeact.data.meta import VibeactMeta, atomic_write_json
 from vibeact.data.recording import (
     DEFAULT_MAX_CLOCK_OFFSET_S,
@@ -198,6 +200,7 @@ def _staged_episodes(staging: Path, staged: list[dict]) -> Iterator[EpisodeData]
                 )
 
 
+@locks_output("ingest", lambda paths, repo_id, root, **_: root)
 def ingest(
     paths: Sequence[str | Path],
     repo_id: str,
@@ -293,7 +296,7 @@ def ingest(
     )
     features = schema.dataset_features(objects, truth=has_truth)
     write_dataset(root, repo_id, features, _staged_episodes(staging, staged), meta, fps=fps,
-                  total=episode_index, desc="assembling dataset", progress=progress)
+                  total=episode_index, desc="assembling dataset", progress=progress, job="ingest")
     shutil.rmtree(staging, ignore_errors=True)
 
     report.episodes = episode_index

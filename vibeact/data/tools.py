@@ -14,6 +14,7 @@ from pathlib import Path
 
 from vibeact import schema
 from vibeact.data.dataset import VibeactDataset
+from vibeact.data.lock import dataset_locks
 from vibeact.data.meta import VibeactMeta, bump_minor
 from vibeact.data.writer import EpisodeData, write_dataset
 from vibeact.errors import VibeactDataError
@@ -73,7 +74,7 @@ def select_episodes(
     mapping = {old: new for new, old in enumerate(episodes)}
     meta = _derived_meta(ds, op, {"episodes": episodes, **(params or {})}, mapping)
     return write_dataset(root, repo_id or ds.repo_id, ds.features, _episodes_of(ds, episodes), meta,
-                         fps=ds.fps, total=len(episodes), desc=op)
+                         fps=ds.fps, total=len(episodes), desc=op, job=op)
 
 
 def split_dataset(ds: VibeactDataset, splits: dict[str, Sequence[int]], out_dir: str | Path) -> dict[str, Path]:
@@ -85,11 +86,12 @@ def split_dataset(ds: VibeactDataset, splits: dict[str, Sequence[int]], out_dir:
             raise VibeactDataError("episode in two splits", file=ds.root, episode=min(overlap),
                                    field=f"splits.{name}")
         seen |= set(eps)
-    return {
-        name: select_episodes(ds, eps, Path(out_dir) / name, f"{ds.repo_id}_{name}", op="split",
-                              params={"split": name})
-        for name, eps in splits.items()
-    }
+    with dataset_locks([Path(out_dir) / name for name in splits], job="split"):
+        return {
+            name: select_episodes(ds, eps, Path(out_dir) / name, f"{ds.repo_id}_{name}", op="split",
+                                  params={"split": name})
+            for name, eps in splits.items()
+        }
 
 
 def delete_episodes(ds: VibeactDataset, episodes: Sequence[int], root: str | Path,
@@ -136,4 +138,4 @@ def merge_datasets(sources: Sequence[VibeactDataset], root: str | Path, repo_id:
             yield from _episodes_of(ds, range(ds.num_episodes))
 
     return write_dataset(root, repo_id, first.features, episodes(), meta, fps=first.fps, total=offset,
-                         desc="merge")
+                         desc="merge", job="merge")

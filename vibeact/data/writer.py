@@ -2,7 +2,8 @@
 
 Every operation that makes a dataset (ingest, labelling, split, merge, delete) hands its episodes to
 ``write_dataset``: the dataset is built under a temporary sibling folder and renamed into place when it is
-complete, so a failure never leaves a half-written root and never touches an existing one.
+complete, so a failure never leaves a half-written root and never touches an existing one. It holds the
+root's lock (:mod:`vibeact.data.lock`) while it writes; the temporary roots of killed runs are removed then.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from tqdm import tqdm
 
 from vibeact import schema
 from vibeact.audio.storage import AudioEpisode, audio_file_path
+from vibeact.data.lock import WRITING, dataset_lock, sibling
 from vibeact.data.meta import VibeactMeta
 from vibeact.errors import VibeactDataError
 
@@ -75,7 +77,7 @@ def _no_image_embedding(features: dict[str, dict]):
 
 
 def temporary_sibling(root: Path, purpose: str) -> Path:
-    return root.with_name(f".{root.name}.{purpose}-{os.getpid()}")
+    return sibling(root, purpose)
 
 
 def write_dataset(
@@ -89,16 +91,24 @@ def write_dataset(
     total: int | None = None,
     desc: str = "writing episodes",
     progress: bool = True,
+    job: str = "write",
 ) -> Path:
     """Write ``episodes`` as a new dataset at ``root`` (which must not exist) and return ``root``.
 
-    ``meta`` gives the history and sessions; its audio episode list is filled here.
+    ``meta`` gives the history and sessions; its audio episode list is filled here. ``job`` names the
+    operation in the lock (a caller that already holds the root's lock re-enters it).
     """
     root = Path(root)
+    with dataset_lock(root, job=job):
+        return _write_locked(root, repo_id, features, episodes, meta, fps, total, desc, progress)
+
+
+def _write_locked(root: Path, repo_id: str, features: dict[str, dict], episodes: Iterable[EpisodeData],
+                  meta: VibeactMeta, fps: int, total: int | None, desc: str, progress: bool) -> Path:
     if root.exists():
         raise FileExistsError(f"{root}: dataset root already exists; choose a new root or remove it")
     root.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temporary_sibling(root, "writing")
+    tmp = temporary_sibling(root, WRITING)
     shutil.rmtree(tmp, ignore_errors=True)
     own = {k: v for k, v in features.items() if k not in _LEROBOT_OWN}
     try:

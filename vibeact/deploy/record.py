@@ -59,6 +59,7 @@ import soundfile as sf
 
 from vibeact import schema
 from vibeact.audio.synth import quantize
+from vibeact.data.lock import DatasetLock, current_holder
 
 AUDIO_FILE = "audio.flac"
 ROBOT_FILE = "robot_states.parquet"
@@ -103,12 +104,14 @@ class RunRecorder:
                  truth: bool = False, session_id: str | None = None, metadata: dict | None = None,
                  chunk_rows: int = CHUNK_ROWS) -> None:
         self.final = Path(out_dir)
-        if self.final.exists():
-            raise FileExistsError(f"{self.final}: the run folder already exists; it is never overwritten "
-                                  "(choose a new --record folder)")
+        # held until finish / close_partial / abort: a second recorder on the same folder is refused at once
+        self._lock = DatasetLock(self.final, job="record").acquire()
+        try:
+            self._check_free()
+        except BaseException:
+            self._lock.release()
+            raise
         self.tmp = partial_dir(self.final)
-        if self.tmp.exists():
-            raise FileExistsError(self.leftover_message(self.final))
         self.objects = tuple(objects)
         for name in self.objects:
             schema.object_pose_key(name)  # a valid schema object name
@@ -133,9 +136,19 @@ class RunRecorder:
         self._episode: dict | None = None
         self.done = False
 
+    def _check_free(self) -> None:
+        if self.final.exists():
+            raise FileExistsError(f"{self.final}: the run folder already exists; it is never overwritten "
+                                  "(choose a new --record folder)")
+        if partial_dir(self.final).exists():
+            raise FileExistsError(self.leftover_message(self.final))
+
     @staticmethod
     def leftover_message(final: Path) -> str:
         tmp = partial_dir(final)
+        holder = current_holder(final)
+        if holder is not None:
+            return f"{tmp}: a run is being recorded there now by {holder.describe()}; record under a new folder"
         return (f"{tmp}: the partial folder of an earlier run recorded to {final} that did not finish (it crashed "
                 f"or was interrupted; {tmp / PROGRESS_FILE} lists its episodes). A robot run cannot be "
                 f"resumed: the robot's state is gone. Inspect it if useful, then delete {tmp} or record under a new "
@@ -302,6 +315,7 @@ class RunRecorder:
                                   f"recording stays in {self.tmp})")
         os.replace(self.tmp, self.final)
         self.done = True
+        self._lock.release()
         return self.final
 
     def close_partial(self) -> Path | None:
@@ -319,6 +333,7 @@ class RunRecorder:
             with contextlib.suppress(Exception):
                 self.audio_file.close()
             self.done = True
+            self._lock.release()
         warnings.warn(f"{self.final}: the run did not finish; what it recorded is in {self.tmp} (not resumable: "
                       "delete it before recording to the same folder again)", RuntimeWarning, stacklevel=2)
         return self.tmp
@@ -329,6 +344,7 @@ class RunRecorder:
             self.audio_file.close()
         shutil.rmtree(self.tmp, ignore_errors=True)
         self.done = True
+        self._lock.release()
 
 
 def ingest_run(run_dir: str | Path, repo_id: str, root: str | Path, *, progress: bool = False):
