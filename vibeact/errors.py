@@ -27,7 +27,8 @@ class VibeactDataError(ValueError):
         if self.file is not None:
             where.append(self.file)
         if episode is not None:
-            where.append(f"episode {episode}")
+            plural = isinstance(episode, str) and any(c in episode for c in "-,")  # "0-3", "0, 2"
+            where.append(f"episode{'s' if plural else ''} {episode}")
         if field is not None:
             where.append(f"field '{field}'")
         text = ": ".join([*where, message]) if where else message

@@ -227,6 +227,13 @@ class AudioReader:
         When given, each file is decoded once into a float32 ``.npy`` there and read through a memory
         map afterwards (for training: many random windows per second). Without it every read seeks in
         the FLAC file and decodes only the frames it needs.
+    span_tolerance
+        Samples a read may reach past the end of a file, read as zeros: ingest accepts audio that ends up
+        to one dataset frame before the robot log does. Further out is an error (a span outside the file).
+
+    A file that is missing, unreadable, truncated or corrupt, or a span outside its file, raises
+    :class:`~vibeact.errors.VibeactDataError` naming the file, the episode and the field, never a
+    libsndfile error; :meth:`check` finds all but mid-file corruption up front, at one seek per file.
 
     Safe to pass to DataLoader workers: open files are per process and reopened after a fork.
     """
@@ -239,12 +246,15 @@ class AudioReader:
         sample_rate: int = schema.AUDIO_SAMPLE_RATE,
         channels: int = schema.NUM_MICROPHONES,
         cache_dir: str | Path | None = None,
+        span_tolerance: int | None = None,
     ) -> None:
         self.root = Path(root)
         self.episodes = {ep.episode_index: ep for ep in episodes}
         self.sample_rate = sample_rate
         self.channels = channels
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
+        self.span_tolerance = (round(sample_rate / schema.DATASET_FPS) + 1 if span_tolerance is None
+                               else int(span_tolerance))
         self._handles: dict[str, object] = {}
         self._pid = os.getpid()
         self._lock = threading.Lock()
@@ -278,6 +288,66 @@ class AudioReader:
                 episode=int(episode_index), field=schema.AUDIO_KEY,
             ) from None
 
+    # -- checks --
+
+    def _bad_file(self, path: Path, episode: int, exc: BaseException, at: int) -> VibeactDataError:
+        return VibeactDataError(
+            f"truncated or corrupt audio file: cannot decode sample {at} ({at / self.sample_rate:.3f} s): "
+            f"{' '.join(str(exc).split())}", file=path, episode=episode, field=schema.AUDIO_KEY,
+        )
+
+    def _outside(self, path: Path, episode: int, frames: int, what: str, found: float) -> VibeactDataError:
+        return VibeactDataError(
+            "audio span outside the file", file=path, episode=episode,
+            field=f"audio/{schema.AUDIO_KEY}/{what}",
+            expected=f"within 0..{frames / self.sample_rate:.3f} s (the file's length)", found=f"{found:.3f} s",
+        )
+
+    def _probe(self, path: Path, sample: int) -> BaseException | None:
+        """Decode one sample at ``sample`` (a truncated file fails here); the error, or None."""
+        try:
+            with sf.SoundFile(str(path)) as f:
+                f.seek(sample)
+                got = len(f.read(1, dtype="float32", always_2d=True))
+        except (sf.LibsndfileError, RuntimeError) as exc:
+            return exc
+        return None if got == 1 else EOFError(f"no sample {sample}: the file ends earlier")
+
+    def check(self) -> None:
+        """Open every file once and check every episode's span against it (see the class docstring)."""
+        by_file: dict[str, list[AudioEpisode]] = {}
+        for ep in sorted(self.episodes.values(), key=lambda e: e.episode_index):
+            by_file.setdefault(ep.file, []).append(ep)
+        for rel, eps in by_file.items():
+            path = self.root / rel
+            first = eps[0].episode_index
+            if not path.exists():
+                raise VibeactDataError("audio file missing", file=path, episode=first, field=schema.AUDIO_KEY)
+            try:
+                info = sf.info(str(path))
+            except (sf.LibsndfileError, RuntimeError) as exc:
+                raise self._bad_file(path, first, exc, 0) from exc
+            if (info.channels, info.samplerate) != (self.channels, self.sample_rate):
+                raise VibeactDataError(
+                    "audio layout differs from the dataset's", file=path, episode=first, field=schema.AUDIO_KEY,
+                    expected=f"{self.channels} ch × {self.sample_rate} Hz",
+                    found=f"{info.channels} ch × {info.samplerate} Hz",
+                )
+            ends = {}
+            for ep in eps:
+                if ep.from_timestamp < 0:
+                    raise self._outside(path, ep.episode_index, info.frames, "from_timestamp", ep.from_timestamp)
+                end = round(ep.to_timestamp * self.sample_rate)
+                if end > info.frames + self.span_tolerance:
+                    raise self._outside(path, ep.episode_index, info.frames, "to_timestamp", ep.to_timestamp)
+                ends[ep.episode_index] = max(0, min(end, info.frames) - 1)
+            if self._probe(path, max(ends.values())) is None:
+                continue
+            for e, end in ends.items():  # name the first episode that reaches into the damage
+                exc = self._probe(path, end)
+                if exc is not None:
+                    raise self._bad_file(path, e, exc, end) from exc
+
     # -- sources --
 
     def _source(self, rel: str):
@@ -301,17 +371,29 @@ class AudioReader:
         if not cached.exists():
             self.cache_dir.mkdir(parents=True, exist_ok=True)
             data = sf.read(str(path), dtype="float32", always_2d=True)[0]
+            if len(data) < sf.info(str(path)).frames:
+                raise EOFError(f"decoded {len(data)} of {sf.info(str(path)).frames} samples")
             tmp = cached.with_name(f".{cached.name}.{os.getpid()}.tmp")
             with open(tmp, "wb") as fh:
                 np.save(fh, np.ascontiguousarray(data.T))
             os.replace(tmp, cached)
         return np.load(cached, mmap_mode="r")
 
-    def _read_into(self, rel: str, start: int, out: np.ndarray) -> None:
-        """Fill ``out`` (channels, n) with samples ``[start, start + n)`` of a file; outside it, zeros."""
+    def _read_into(self, rel: str, start: int, out: np.ndarray, episode: int) -> None:
+        """Fill ``out`` (channels, n) with samples ``[start, start + n)`` of a file (for ``episode``, named in
+        errors); up to ``span_tolerance`` samples past its end are zeros."""
+        try:
+            self._read_span(rel, start, out, episode)
+        except (sf.LibsndfileError, RuntimeError, EOFError) as exc:
+            raise self._bad_file(self.root / rel, episode, exc, max(start, 0)) from exc
+
+    def _read_span(self, rel: str, start: int, out: np.ndarray, episode: int) -> None:
         n = out.shape[1]
         src = self._source(rel)
         total = src.shape[1] if isinstance(src, np.ndarray) else src.frames
+        if start < 0 or start + n > total + self.span_tolerance:
+            what, at = ("from_timestamp", start) if start < 0 else ("to_timestamp", start + n)
+            raise self._outside(self.root / rel, episode, total, what, at / self.sample_rate)
         a, b = max(start, 0), min(start + n, total)
         if a > start:
             out[:, : min(a - start, n)] = 0.0
@@ -324,7 +406,10 @@ class AudioReader:
         else:
             with self._lock:
                 src.seek(a)
-                out[:, a - start : b - start] = src.read(b - a, dtype="float32", always_2d=True).T
+                got = src.read(b - a, dtype="float32", always_2d=True)
+            if len(got) < b - a:
+                raise EOFError(f"samples {a}..{b} requested, the file ends at {a + len(got)}")
+            out[:, a - start : b - start] = got.T
 
     # -- public reads --
 
@@ -373,7 +458,7 @@ class AudioReader:
             requests.append((self._episode(int(ep_idx)).file, start + lead, end, i, lead))
         if self.cache_dir is not None:
             for rel, s, _, i, lead in requests:
-                self._read_into(rel, s, audio[i, :, lead:])
+                self._read_into(rel, s, audio[i, :, lead:], int(episode_indices[i]))
             return audio, pad
         requests.sort()
         j = 0
@@ -384,7 +469,7 @@ class AudioReader:
                 span_end = max(span_end, requests[k][2])
                 k += 1
             span = np.empty((self.channels, max(span_end - span_start, 0)), dtype=np.float32)
-            self._read_into(rel, span_start, span)
+            self._read_into(rel, span_start, span, int(episode_indices[requests[j][3]]))
             for _, s, e, i, lead in requests[j:k]:
                 audio[i, :, lead:] = span[:, s - span_start : e - span_start]
             j = k
@@ -396,7 +481,7 @@ class AudioReader:
         a = round(ep.from_timestamp * self.sample_rate)
         b = round(ep.to_timestamp * self.sample_rate)
         out = np.empty((self.channels, max(b - a, 0)), dtype=np.float32)
-        self._read_into(ep.file, a, out)
+        self._read_into(ep.file, a, out, ep.episode_index)
         return out
 
     def close(self) -> None:

@@ -9,6 +9,8 @@ from __future__ import annotations
 import logging
 
 logging.getLogger("lerobot.utils.import_utils").setLevel(logging.CRITICAL)
+# it logs a damaged parquet file before raising; open_dataset then names the file, episodes and field itself
+logging.getLogger("datasets.packaged_modules.parquet.parquet").setLevel(logging.CRITICAL)
 
 from lerobot.datasets.lerobot_dataset import CODEBASE_VERSION, LeRobotDataset  # noqa: E402
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import re
 from functools import cached_property
 from pathlib import Path
 
@@ -35,6 +37,7 @@ class VibeactDataset:
             sample_rate=int(audio.get("sample_rate", schema.AUDIO_SAMPLE_RATE)),
             channels=int(audio.get("channels", schema.NUM_MICROPHONES)),
             cache_dir=audio_cache_dir,
+            span_tolerance=round(int(audio.get("sample_rate", schema.AUDIO_SAMPLE_RATE)) / lerobot.meta.fps) + 1,
         )
         if len(self.meta.audio_episodes) != lerobot.meta.total_episodes:
             raise VibeactDataError(
@@ -42,6 +45,7 @@ class VibeactDataset:
                 field="audio_episodes", expected=str(lerobot.meta.total_episodes),
                 found=str(len(self.meta.audio_episodes)),
             )
+        self.audio.check()  # a missing, truncated or too short audio file is named now, not mid-training
 
     # -- facts --
 
@@ -140,5 +144,73 @@ def open_dataset(
     if root is not None and not (Path(root) / "meta" / "info.json").exists() and revision is None:
         raise VibeactDataError("no dataset here", file=root, field="meta/info.json",
                                expected="a dataset root (give --root of an existing dataset)")
-    lerobot = LeRobotDataset(repo_id, root=root, revision=revision, video_backend=VIDEO_BACKEND)
+    try:
+        lerobot = LeRobotDataset(repo_id, root=root, revision=revision, video_backend=VIDEO_BACKEND)
+    except Exception as exc:  # LeRobot / datasets / pyarrow name no file: find the damaged one
+        if root is None:
+            from lerobot.utils.constants import HF_LEROBOT_HOME
+
+            root = HF_LEROBOT_HOME / repo_id
+        damaged = damaged_file(Path(root))
+        if damaged is None:
+            raise
+        raise damaged from exc
     return VibeactDataset(lerobot, audio_cache_dir=audio_cache_dir)
+
+
+def _episode_range(episodes: list[int]) -> str | int | None:
+    """``[3]`` → 3, ``[0, 1, 2]`` → "0-2", ``[0, 2]`` → "0, 2" (how errors name the episodes of a file)."""
+    if not episodes:
+        return None
+    if len(episodes) == 1:
+        return episodes[0]
+    if episodes == list(range(episodes[0], episodes[-1] + 1)):
+        return f"{episodes[0]}-{episodes[-1]}"
+    return ", ".join(map(str, episodes))
+
+
+def _episodes_in(root: Path, rel: Path) -> list[int]:
+    """Episodes whose rows a parquet file of the dataset holds, from ``meta/episodes`` (if it is readable)."""
+    import pyarrow.parquet as pq
+
+    m = re.search(r"chunk-(\d+)/file-(\d+)\.parquet$", rel.as_posix())
+    if m is None:  # meta/tasks.parquet and the like hold every episode
+        return []
+    kind = "meta/episodes" if rel.as_posix().startswith("meta/episodes/") else "data"
+    cols = ["episode_index", f"{kind}/chunk_index", f"{kind}/file_index"]
+    try:
+        table = pq.read_table(root / "meta" / "episodes", columns=cols).to_pydict()
+    except Exception:  # the episode index is damaged too: the file alone is named
+        return []
+    want = (int(m.group(1)), int(m.group(2)))
+    return sorted(e for e, c, f in zip(*(table[k] for k in cols), strict=True) if (c, f) == want)
+
+
+def damaged_file(root: Path) -> VibeactDataError | None:
+    """The first metadata or parquet file of the dataset at ``root`` that cannot be read whole, as an error
+    naming the file, its episodes and the field (the column, or the part of the file) — or None."""
+    import pyarrow.parquet as pq
+
+    for path in sorted((root / "meta").glob("*.json")):
+        try:
+            json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            return VibeactDataError(f"damaged JSON file ({exc})", file=path, field="json")
+    for path in sorted(root.glob("meta/**/*.parquet")) + sorted(root.glob("data/**/*.parquet")):
+        field, exc = None, None
+        try:
+            pf = pq.ParquetFile(path)
+        except Exception as e:  # pyarrow raises several types for one damaged file
+            field, exc = "parquet footer", e
+        else:
+            for name in pf.schema_arrow.names:
+                try:
+                    pf.read(columns=[name])
+                except Exception as e:
+                    field, exc = name, e
+                    break
+        if exc is not None:
+            episode = _episode_range(_episodes_in(root, path.relative_to(root)))
+            return VibeactDataError(f"damaged parquet file ({' '.join(str(exc).split())})", file=path,
+                                    episode=episode, field=field)
+    return None
