@@ -28,7 +28,7 @@ from vibeact.data.example import write_example_session
 from vibeact.data.ingest import ingest
 from vibeact.data.lock import DatasetLock, dataset_lock, lock_path
 from vibeact.data.tools import delete_episodes, split_dataset
-from vibeact.errors import DatasetBusyError
+from vibeact.errors import DatasetBusyError, VibeactDataError
 
 REPO = "vibeact-tests/lock"
 SRC = str(Path(vibeact.__file__).resolve().parent.parent)
@@ -133,6 +133,9 @@ def test_two_concurrent_ingests_one_refused_the_other_equal_to_a_lone_run(raw, t
     args = ["ingest", raw, "--repo-id", REPO, "--root", root]
     first = _python(GATED_CLI, gate, here, *args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _wait_for(here, first)  # the first ingest is inside its temporary root, holding the lock
+    assert not root.exists()  # a reader meanwhile finds no dataset, never a half-written one
+    with pytest.raises(VibeactDataError, match="no dataset here"):
+        open_dataset(REPO, root)
 
     second = subprocess.run([sys.executable, "-m", "vibeact.cli", *map(str, args)], env=_env(), text=True,
                             capture_output=True, timeout=300)

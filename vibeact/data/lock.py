@@ -7,7 +7,7 @@ staging folders ``.<root>.ingest`` / ``.<root>.label`` and the temporary roots `
 
 Use it as ``with dataset_lock(root, job="ingest"): ...``, or ``DatasetLock(root, job).acquire()`` /
 ``.release()`` for an object whose lifetime spans several calls, or decorate a job's function with
-``@locks_output("label", lambda ds, out=None, **_: ...)``. See docs/datasets.md ("Locks") for the rules.
+``@locks_output("label", lambda ds, out=None, **_: ...)``. The rules are in docs/locks_and_damaged_files.md.
 """
 
 from __future__ import annotations
