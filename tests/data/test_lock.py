@@ -8,7 +8,6 @@ announces itself and waits for a file to appear; nothing else of the writer is c
 from __future__ import annotations
 
 import json
-import logging
 import os
 import re
 import signal
@@ -25,9 +24,11 @@ import vibeact
 from vibeact.clone.label import label_dataset
 from vibeact.data.dataset import open_dataset
 from vibeact.data.example import write_example_session
+from vibeact.data.hub import push_dataset
 from vibeact.data.ingest import ingest
 from vibeact.data.lock import DatasetLock, dataset_lock, lock_path
 from vibeact.data.tools import delete_episodes, split_dataset
+from vibeact.deploy.record import RunRecorder, partial_dir
 from vibeact.errors import DatasetBusyError, VibeactDataError
 
 REPO = "vibeact-tests/lock"
@@ -152,7 +153,7 @@ def test_two_concurrent_ingests_one_refused_the_other_equal_to_a_lone_run(raw, t
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "go", "inside", "lone"]  # no lock, no staging
 
 
-def test_a_killed_writer_leaves_a_lock_the_next_run_takes_over(raw, tmp_path, caplog):
+def test_a_killed_writer_leaves_a_lock_the_next_run_takes_over(raw, tmp_path, capsys):
     root, gate, here = tmp_path / "ds", tmp_path / "never", tmp_path / "inside"
     writer = _python(GATED_CLI, gate, here, "ingest", raw, "--repo-id", REPO, "--root", root,
                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -164,9 +165,9 @@ def test_a_killed_writer_leaves_a_lock_the_next_run_takes_over(raw, tmp_path, ca
     orphan = root.with_name(f".{root.name}.writing-{writer.pid}")
     assert orphan.is_dir()  # what the issue measured: 124 MB of it after a killed labelling run
 
-    with caplog.at_level(logging.WARNING, logger="vibeact.data.lock"):
-        report = ingest([raw], REPO, root, progress=False)
-    messages = [r.getMessage() for r in caplog.records]
+    capsys.readouterr()
+    report = ingest([raw], REPO, root, progress=False)
+    messages = [m for m in capsys.readouterr().err.splitlines() if m.startswith("warning: ")]
     assert any("took over the stale lock" in m and f"pid {writer.pid} " in m for m in messages), messages
     assert any(str(orphan) in m and "removed" in m for m in messages), messages
     assert report.resumed_sessions == 1  # the killed run had staged the session
@@ -211,13 +212,15 @@ def _fake_lock(root: Path, **holder) -> None:
     lock_path(root).write_text(json.dumps(entry))
 
 
-def test_a_reused_pid_is_a_stale_lock(tmp_path, caplog):
+def test_a_reused_pid_is_a_stale_lock(tmp_path, capsys):
     root = tmp_path / "ds"
     # the parent runs, but it is not the process that took the lock: its start time differs
     _fake_lock(root, pid=os.getppid(), proc_start=1)
-    with caplog.at_level(logging.WARNING, logger="vibeact.data.lock"), DatasetLock(root, "new"):
+    with DatasetLock(root, "new"):
         assert json.loads(lock_path(root).read_text())["pid"] == os.getpid()
-    assert f"pid {os.getppid()} on host" in caplog.text and "that process is gone" in caplog.text
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"warning: {lock_path(root)}: took over the stale lock of {root} left by old (pid "
+                           f"{os.getppid()} on host") and line.endswith("that process is gone")
 
 
 def test_a_lock_of_another_host_is_never_taken_over(tmp_path):
@@ -241,3 +244,25 @@ def test_a_completed_labelling_run_removes_writing_folders_of_dead_runs(two_sess
     assert report.root == out and out.is_dir()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["labelled"]
     assert open_dataset(two_sessions.repo_id, out).has_labels
+
+
+def test_record_and_push_are_refused_while_another_process_holds_their_root(holder, tmp_path):
+    run = tmp_path / "run"
+    proc = holder(run)
+    with pytest.raises(DatasetBusyError) as err:
+        RunRecorder(run, task="t")
+    _holder_named(str(err.value), run, proc.pid, "holder-test")
+    assert not partial_dir(run).exists()
+    holder(tmp_path / "ds")
+    with pytest.raises(DatasetBusyError):
+        push_dataset(tmp_path / "ds", "someone/ds")  # refused before any Hub call
+
+
+def test_a_recorder_holds_its_lock_until_the_run_ends(tmp_path):
+    run = tmp_path / "run"
+    recorder = RunRecorder(run, task="t")
+    assert json.loads(lock_path(run).read_text())["job"] == "record"
+    with pytest.raises(FileExistsError, match="being recorded there now by record"):
+        RunRecorder(run, task="t")  # same process: the lock re-enters, the live partial folder refuses
+    recorder.abort()
+    assert not lock_path(run).exists() and not partial_dir(run).exists()

@@ -18,10 +18,10 @@ import errno
 import fcntl
 import functools
 import json
-import logging
 import os
 import shutil
 import socket
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
@@ -29,9 +29,12 @@ from pathlib import Path
 
 from vibeact.errors import DatasetBusyError
 
-log = logging.getLogger(__name__)
-
 WRITING = "writing"  # purpose of the temporary root a dataset is built in (``.<root>.writing-<pid>``)
+
+
+def _warn(message: str) -> None:
+    """One ``warning:`` line on stderr: the job goes on, but the user should know what it cleaned up."""
+    print(f"warning: {message}", file=sys.stderr, flush=True)
 
 
 def lock_path(root: str | Path) -> Path:
@@ -161,8 +164,8 @@ class DatasetLock:
                 if previous is not None:
                     if previous.alive():
                         self._refuse(previous)
-                    log.warning("warning: %s: took over the stale lock of %s left by %s; that process is gone",
-                                self.path, self.root, previous.describe())
+                    _warn(f"{self.path}: took over the stale lock of {self.root} left by {previous.describe()}; "
+                          "that process is gone")
                 mine = json.dumps(asdict(LockHolder.here(self.job))).encode()
                 os.ftruncate(fd, 0)
                 os.pwrite(fd, mine, 0)
@@ -240,8 +243,7 @@ def _remove_orphans(root: Path) -> None:
             continue
         size = sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
         shutil.rmtree(path, ignore_errors=True)
-        log.warning("warning: %s: removed the temporary root of an interrupted run (pid %d, %.1f MB)",
-                    path, pid, size / 1e6)
+        _warn(f"{path}: removed the temporary root of an interrupted run (pid {pid}, {size / 1e6:.1f} MB)")
 
 
 def _glob_escape(text: str) -> str:
