@@ -27,7 +27,8 @@ class VibeactDataError(ValueError):
         if self.file is not None:
             where.append(self.file)
         if episode is not None:
-            where.append(f"episode {episode}")
+            plural = isinstance(episode, str) and any(c in episode for c in "-,")  # "0-3", "0, 2"
+            where.append(f"episode{'s' if plural else ''} {episode}")
         if field is not None:
             where.append(f"field '{field}'")
         text = ": ".join([*where, message]) if where else message
@@ -43,3 +44,11 @@ class IngestError(VibeactDataError):
 
 class SchemaMismatchError(VibeactDataError):
     """A dataset or checkpoint written with an incompatible schema or microphone layout."""
+
+
+class DatasetBusyError(VibeactDataError):
+    """A dataset root another job is writing (its lock is held); ``holder`` says who holds it."""
+
+    def __init__(self, message: str, *, file: str | Path, holder: object | None = None) -> None:
+        super().__init__(message, file=file)
+        self.holder = holder
