@@ -22,6 +22,7 @@ import numpy as np
 
 from vibeact import schema
 from vibeact.audio.storage import AudioEpisode, audio_file_path
+from vibeact.data.lock import locks_output
 from vibeact.data.meta import VibeactMeta, atomic_write_json, bump_minor
 from vibeact.data.validate import LEROBOT_INDEX_COLUMNS, episode_rows, read_frames
 from vibeact.errors import VibeactDataError
@@ -100,6 +101,7 @@ def _audio_identity(root: Path, ep: AudioEpisode) -> tuple:
     return where, ep.from_timestamp, ep.to_timestamp, ep.clock_scale
 
 
+@locks_output("attach-audio", lambda root, *a, **k: root)
 def attach_audio(root: str | Path, sources: Sequence[str | Path], *, repo_id: str | None = None) -> AttachReport:
     """Re-attach audio and vibeact metadata to ``root``, a dataset a LeRobot tool made from ``sources``.
 
