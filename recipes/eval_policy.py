@@ -9,6 +9,10 @@ over ``--episodes`` fixed-seed episodes, and writes the table as ``success_table
 run as ``runs.csv`` (in ``--output_dir``, default the runs folder). ``--env_id`` evaluates every run on that env
 instead of its task's (tests, custom envs).
 
+``--video=true`` also writes one clip per task and tactile variant (the first seed's run, its first evaluation
+episode, gymnasium's ``RecordVideo`` on ``render_mode="rgb_array"``; needs ``moviepy``, the ``[video]`` extra) to
+``<output_dir>/videos/<task>_<tactile>.mp4``.
+
 ``--save_episodes=N`` also records N evaluation episodes of every run as a dataset in the vibeact schema (joint
 states, commands, object poses, live-synthesized fingertip audio and the simulator's truth), through the
 deployment loop's sim backend with the simulated tactile channel: ``<output_dir>/episodes/<task>_<tactile>_seed<k>``
@@ -16,6 +20,10 @@ deployment loop's sim backend with the simulated tactile channel: ``<output_dir>
 """
 
 from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for --video, before mujoco is imported
 
 import csv
 import re
@@ -46,6 +54,8 @@ class EvalPolicyConfig:
     output_dir: str | None = None
     #: also record this many evaluation episodes of every run as a vibeact dataset (0: none)
     save_episodes: int = 0
+    #: also write one clip per task and variant (videos/<task>_<tactile>.mp4)
+    video: bool = False
     #: also draw each task's learning curves (from the runs' eval.csv), variants against each other
     curves: bool = True
 
@@ -62,6 +72,23 @@ def find_runs(runs_dir: Path, checkpoint: str) -> list[tuple[str, str, int, Path
         if ckpt is not None:
             runs.append((seed_dir.parent.parent.name, seed_dir.parent.name, int(m.group(1)), ckpt))
     return runs
+
+
+def write_clip(gym_id: str, tactile: str, ckpt: Path, folder: Path, name: str, seed: int, device: str) -> Path:
+    """One deterministic episode of the checkpoint on ``gym_id``, recorded with gymnasium's RecordVideo."""
+    import gymnasium as gym
+
+    env = gym.wrappers.RecordVideo(make_env(gym_id, tactile, render_mode="rgb_array"), str(folder), name_prefix=name,
+                                   episode_trigger=lambda k: k == 0, disable_logger=True)
+    model = load_ppo(ckpt, env=None, device=device)
+    evaluate(model, env, 1, seed=seed)
+    env.close()
+    clips = sorted(folder.glob(f"{name}-episode-0*.mp4"))
+    if not clips:
+        raise FileNotFoundError(f"{folder}: RecordVideo wrote no clip for {name}")
+    clip = clips[-1].rename(folder / f"{name}.mp4")
+    print(f"video: {clip}")
+    return clip
 
 
 def main(argv: list[str] | None = None):
@@ -87,6 +114,14 @@ def main(argv: list[str] | None = None):
         results.setdefault((task, tactile), []).append(stats.success_rate)
         per_run.append([task, tactile, seed, ckpt.name, stats.success_rate, stats.drop_rate, stats.mean_return,
                         stats.episodes])
+
+    # 1a. one clip per task and variant
+    if cfg.video:
+        for task, tactile, seed, ckpt in runs:
+            if seed != min(s for t, v, s, _ in runs if (t, v) == (task, tactile)):
+                continue
+            write_clip(cfg.env_id or env_id(task), tactile, ckpt, out / "videos", f"{task}_{tactile.replace('+', '-')}",
+                       cfg.seed, cfg.device)
 
     # 1b. evaluation episodes as datasets (the deployment loop's sim backend records and ingests them)
     if cfg.save_episodes > 0:

@@ -322,7 +322,7 @@ def test_estimated_tactile_is_refused_for_the_dense_variants():
 def test_peg_in_hole_shadow_starts_from_the_measured_palm_and_ramps():
     """Real backend, a palm-xyz task: the shadow env is re-seeded from the measured robot (PalmIK from the
     measured palm, not the sim pre-grasp), and its step counter drives the slow-start ramp."""
-    from vibeact.envs.peg_in_hole import PALM_STEP, RAMP_STEPS, PegInHoleEnv
+    from vibeact.envs.peg_in_hole import PegInHoleEnv
 
     peg = PegInHoleEnv(tactile="none", episode_steps=10)
     peg.reset(seed=0)
@@ -342,7 +342,7 @@ def test_peg_in_hole_shadow_starts_from_the_measured_palm_and_ramps():
     class Arm(Dev):
         def command(self, t):
             super().command(t)
-            cmds.append((peg.t, peg._palm_cmd.copy()))
+            cmds.append((peg.t, peg.palm_command))
 
     cloud = np.zeros((peg.cam.config.n_points, 3), np.float32)
     loop = ControlLoop(peg, Arm(measured[:NA]), Dev(measured[NA:]), Mic(), lambda obs: action,
@@ -351,10 +351,9 @@ def test_peg_in_hole_shadow_starts_from_the_measured_palm_and_ramps():
     np.testing.assert_allclose(peg._palm_start, measured_palm, atol=2e-3)  # from the MEASURED palm
     for k, (t, palm_cmd) in enumerate(cmds):
         assert t == k  # the env clock at the action k
-        ramp = min(1.0, (k + 1) / RAMP_STEPS)
-        moved = sum(PALM_STEP * min(1.0, (i + 1) / RAMP_STEPS) for i in range(k + 1))
+        # the paper's slow start: the cap ramps 3 → 5 mm per action over 1.2 s (80 actions of 15 ms)
+        moved = sum(0.003 + 0.002 * min(1.0, i / 80) for i in range(k + 1))
         np.testing.assert_allclose(palm_cmd - peg._palm_start, [moved, 0.0, 0.0], atol=1e-12)
-        assert ramp == pytest.approx((k + 1) / RAMP_STEPS)
     assert peg.t == 3
 
 

@@ -8,8 +8,8 @@ from gymnasium.utils.env_checker import check_env
 
 from vibeact import schema, tactile
 from vibeact.clone.scene import TABLE_TOP_Z
-from vibeact.envs.base import STREAM_FORM, TACTILE_VARIANTS, Randomization, RigEnv
-from vibeact.envs.camera import NO_NOISE, CameraNoise
+from vibeact.envs.base import STREAM_FORM, TACTILE_VARIANTS, RigEnv
+from vibeact.envs.camera import NO_NOISE
 from vibeact.envs.touch import TableTouchEnv
 
 CUBE_POSE = (0.62, 0.2, TABLE_TOP_Z + 0.025, 1.0, 0.0, 0.0, 0.0)
@@ -79,21 +79,43 @@ def test_snapshot_restores_exactly(env):
     np.testing.assert_array_equal(env.targets, snap.targets)
 
 
-def test_domain_randomisation_stays_in_range():
-    dr = Randomization(friction_scale=(0.7, 1.3), mass_scale=(0.8, 1.2),
-                       camera=CameraNoise(pos_jitter=0.01, rot_jitter=0.03))
-    env = TableTouchEnv(randomization=dr, episode_steps=5)
-    masses, frictions, cams = [], [], []
-    for seed in range(8):
+def test_domain_randomisation_stays_in_the_papers_ranges():
+    env = TableTouchEnv(episode_steps=5)  # defaults: Table S.3
+    masses, frictions, cams, rots, noise = [], [], [], [], []
+    for seed in range(12):
         env.reset(seed=seed)
         h = env.scene.objects["cube"]
-        masses.append(env.model.body_mass[h.body_id] / 0.1)
+        masses.append(env.model.body_mass[h.body_id] / 0.1)  # cube.xml: 0.1 kg, μ0 0.6
         frictions.append(env.model.geom_friction[h.geom_ids[0], 0] / 0.6)
         cams.append(env.cam.pos - np.asarray(env.camera.pos))
-    masses, frictions, cams = np.array(masses), np.array(frictions), np.array(cams)
-    assert ((masses >= 0.8 - 1e-9) & (masses <= 1.2 + 1e-9)).all() and masses.std() > 0.01
-    assert ((frictions >= 0.7 - 1e-9) & (frictions <= 1.3 + 1e-9)).all() and frictions.std() > 0.01
-    assert (np.abs(cams) <= 0.01 + 1e-12).all() and cams.std() > 0.001
+        nominal = np.asarray(env.camera.lookat) - np.asarray(env.camera.pos)
+        axis = -env.cam.rot[:, 2]
+        rots.append(np.arccos(np.clip(axis @ nominal / np.linalg.norm(nominal), -1, 1)))
+        noise.append((env.cam.depth_sigma, env.cam.dropout, env.cam.lateral_sigma))
+    masses, frictions, cams, rots, noise = map(np.array, (masses, frictions, cams, rots, noise))
+    assert ((masses >= 0.7 - 1e-9) & (masses <= 1.3 + 1e-9)).all() and np.ptp(masses) > 0.2
+    assert ((frictions >= 0.5 - 1e-9) & (frictions <= 1.5 + 1e-9)).all() and np.ptp(frictions) > 0.4
+    assert (np.abs(cams) <= 0.05 + 1e-12).all() and np.abs(cams).max() > 0.03
+    # ±10° about each axis: the optical axis turns by at most √2·10° (the roll does not move it)
+    assert rots.max() <= np.deg2rad(10.0) * np.sqrt(2) + 1e-9 and rots.max() > np.deg2rad(4.0)
+    for k, (lo, hi) in enumerate(((0.002, 0.012), (0.05, 0.30), (0.001, 0.005))):
+        assert ((noise[:, k] >= lo) & (noise[:, k] <= hi)).all() and np.ptp(noise[:, k]) > 0.3 * (hi - lo)
+
+
+def test_servo_noise_is_gaussian_and_clipped():
+    env = TableTouchEnv(episode_steps=200)
+    env.reset(seed=0)
+    hand = slice(schema.NUM_ARM_JOINTS, schema.NUM_JOINTS)
+    diffs = []
+    for _ in range(60):
+        env.step(np.zeros(env.action_dim))
+        ctrl = env.data.ctrl[env._act]
+        assert (ctrl >= env.q_lo - 1e-12).all() and (ctrl <= env.q_hi + 1e-12).all()
+        inside = (env.targets[hand] > env.q_lo[hand] + 0.05) & (env.targets[hand] < env.q_hi[hand] - 0.05)
+        diffs.append((ctrl[hand] - env.targets[hand])[inside])
+        np.testing.assert_array_equal(ctrl[: schema.NUM_ARM_JOINTS], env.targets[: schema.NUM_ARM_JOINTS])
+    d = np.concatenate(diffs)
+    assert abs(d.std() - 0.01) < 0.001 and abs(d.mean()) < 0.001
 
 
 def test_no_randomisation_is_deterministic_across_seeds():
@@ -105,7 +127,8 @@ def test_no_randomisation_is_deterministic_across_seeds():
     assert env.dr.camera == NO_NOISE and env.dr.servo_noise == 0.0
 
 
-def test_point_cloud_is_inside_the_crop_and_sees_the_hand(env):
+def test_point_cloud_is_inside_the_crop_and_sees_the_hand():
+    env = TableTouchEnv(randomize=False, episode_steps=5)  # the nominal camera (DR may turn it 10° away)
     obs, _ = env.reset(seed=0)
     pc = obs["point_cloud"]
     lo, hi = np.asarray(env.camera.crop_min), np.asarray(env.camera.crop_max)
@@ -123,8 +146,26 @@ def test_authored_grasp_loader_names_the_file_and_field(tmp_path):
 
     path = tmp_path / "task.json"
     path.write_text('{"arm_q": [0, 1, 2], "hand_q": [0.0, 0.0]}')
-    assert load_grasp(path, {"arm_q": (3,)}, "vibeact.envs.touch")["hand_q"] == [0.0, 0.0]
+    assert load_grasp(path, {"arm_q": (3,)}, "touch")["hand_q"] == [0.0, 0.0]
     with pytest.raises(ValueError, match=r"task\.json: field 'hand_q' has shape \(2,\): expected \(16,\)"):
-        load_grasp(path, {"arm_q": (3,), "hand_q": (16,)}, "vibeact.envs.touch")
-    with pytest.raises(FileNotFoundError, match="python -m vibeact.envs.touch --author"):
-        load_grasp(tmp_path / "missing.json", {}, "vibeact.envs.touch")
+        load_grasp(path, {"arm_q": (3,), "hand_q": (16,)}, "touch")
+    with pytest.raises(FileNotFoundError, match="python -m vibeact.envs.authoring touch"):
+        load_grasp(tmp_path / "missing.json", {}, "touch")
+
+
+def test_shared_action_penalties_every_step():
+    # the paper's shared terms: -5e-4·‖a_t‖² and -5e-3·‖a_t − a_{t−1}‖², a_{−1} = 0 at the episode start
+    env = TableTouchEnv(randomize=False, episode_steps=5)
+    env.reset(seed=0)
+    a = np.full(env.action_dim, 0.5)
+    terms = env.step(a)[4]["reward_terms"]
+    assert terms["action_magnitude"] == pytest.approx(-5e-4 * 16 * 0.25)
+    assert terms["action_smoothness"] == pytest.approx(-5e-3 * 16 * 0.25)
+    terms = env.step(a)[4]["reward_terms"]
+    assert terms["action_smoothness"] == 0.0 and terms["action_magnitude"] == pytest.approx(-2e-3)
+    b = -a
+    _, r, _, _, info = env.step(b)
+    assert info["reward_terms"]["action_smoothness"] == pytest.approx(-5e-3 * 16 * 1.0)
+    assert r == pytest.approx(sum(info["reward_terms"].values()))
+    env.reset(seed=1)  # the previous action starts at zero again
+    assert env.step(a)[4]["reward_terms"]["action_smoothness"] == pytest.approx(-0.02)

@@ -80,7 +80,7 @@ def test_pregrasp_contacts(name, request):
             assert on[list(e.obj.fingers)].all() and on.sum() == len(e.obj.fingers), (seed, on)
             assert e.contact_height() <= 0.4 < climb.SUCCESS_HEIGHT
             assert e.tilt() < np.deg2rad(5.0) and not e._dropped()
-            assert np.abs(e.object_pose()[:2] - nominal).max() < 0.5 * e.dr.pose_xy + 0.004
+            assert np.abs(e.object_pose()[:2] - nominal).max() < 0.5 * e.dr.object_xy + 0.004
             assert e.normal_force[list(e.obj.fingers)].max() < 5.0  # a light touch
             if e.obj.press_force is not None:  # both tips carry a share of the press
                 f = e.object_forces()[list(e.obj.fingers)]
@@ -104,7 +104,7 @@ def test_dr_in_range(cracker):
     nominal = np.asarray(cracker.objects[0].pose[:2])
     for seed in range(3):
         cracker.reset(seed=seed)
-        assert np.abs(cracker.object_pose()[:2] - nominal).max() < 0.5 * cracker.dr.pose_xy + 0.01
+        assert np.abs(cracker.object_pose()[:2] - nominal).max() < 0.5 * cracker.dr.object_xy + 0.01
 
 
 def test_rewards_and_drop(cracker):
@@ -166,8 +166,14 @@ def _walk(env, rounds=2, lift=0.15, curl=0.25):
 
 @pytest.mark.parametrize("name", ["cracker", "peg"])
 def test_finger_walk_climbs(name, request):
+    import dataclasses
+
     env = request.getfixturevalue(name)
     env.episode_steps = 400
+    dr = env.dr
+    # the scripted walk drives joints to their limits, where the (clipped, paper) servo noise is one-sided and
+    # biases the targets: the mechanism is shown without it
+    env.dr = dataclasses.replace(dr, servo_noise=0.0)
     try:
         env.reset(seed=0)
         h0 = env.contact_height()
@@ -177,6 +183,7 @@ def test_finger_walk_climbs(name, request):
         assert env.tilt() < np.deg2rad(5.0)
     finally:
         env.episode_steps = 20
+        env.dr = dr
 
 
 @pytest.mark.parametrize("name", ["cracker", "peg"])

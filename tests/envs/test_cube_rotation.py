@@ -113,74 +113,79 @@ def test_pregrasp_contact_state(bare, env):
     for _ in range(STEPS):
         _, _, _, _, info = bare.step(np.zeros(bare.action_dim))
     assert not info["dropped"] and bare.tips_on_cube().sum() >= 3
-    # randomised episodes: still resting in the palm, at least two fingertips on it
-    for seed in range(3):
+    # randomised episodes (the pre-grasp's held state, 10 seeds): resting in the palm, ≥ 2 fingertips on it
+    held = 0
+    for seed in range(10):
         env.reset(seed=seed)
+        resting = abs(-env.cube_in_palm()[2] - cr.CUBE_HALF) < 3e-3
+        held += bool(env.tips_on_cube().sum() >= 2 and not env._dropped() and resting)
+    assert held >= 9
+
+
+def test_dr_in_range(env):
+    # Table S.3: friction U(0.5, 1.5)·μ0, mass U(0.7, 1.3)·m0, cube COM U(−5, 5) mm per axis
+    h = env.scene.objects[cr.CUBE]
+    coms, frictions, masses = [], [], []
+    for seed in range(6):
+        env.reset(seed=seed)
+        coms.append(env.model.body_ipos[h.body_id] - env._cube_ipos)
+        frictions.append(env.model.geom_friction[h.geom_ids[0], 0] / 0.6)  # cube.xml: μ0 = 0.6
+        masses.append(env.model.body_mass[h.body_id] / 0.1)  # cube.xml: 0.1 kg
         assert env.tips_on_cube().sum() >= 2 and not env._dropped()
-        assert abs(-env.cube_in_palm()[2] - cr.CUBE_HALF) < 3e-3
+    coms, frictions, masses = np.array(coms), np.array(frictions), np.array(masses)
+    assert np.abs(coms).max() <= 0.005 + 1e-12 and coms.std() > 0.001
+    assert ((frictions >= 0.5 - 1e-9) & (frictions <= 1.5 + 1e-9)).all() and np.ptp(frictions) > 0.2
+    assert ((masses >= 0.7 - 1e-9) & (masses <= 1.3 + 1e-9)).all() and np.ptp(masses) > 0.1
 
 
-def test_dr_in_range(env, bare):
-    nominal = bare.grasp["cube_in_palm"]
-    dr = env.dr
-    for seed in range(4):
-        env.reset(seed=seed)
-        pose = env.cube_in_palm()
-        # jitter ±pose_xy/2 per axis, then settling moves it a few mm at most
-        assert np.all(np.abs(pose[:2] - nominal[:2]) <= dr.pose_xy / 2 + 0.006)
-        h = env.scene.objects[cr.CUBE]
-        ratio = env.model.geom_friction[h.geom_ids, 0] / env._nominal_friction[cr.CUBE]
-        assert np.all((ratio >= dr.friction_scale[0] - 1e-12) & (ratio <= dr.friction_scale[1] + 1e-12))
-    # the yaw jitter itself: sample through _randomize without the settling
-    rng = np.random.default_rng(0)
-    env.reset(seed=0)
-    snap = env.snapshot()
-    for _ in range(5):
-        env.restore(snap)
-        before = env.object_pose()[3:].copy()
-        hold = env.hold
-        env.hold = lambda *a, **k: None
-        try:
-            env._randomize(rng)
-        finally:
-            env.hold = hold
-        yaw = cr.rotation_about(before, env.object_pose()[3:], env.palm_normal())
-        assert abs(yaw) <= dr.pose_yaw + 1e-9
-
-
-def test_rotation_reward_direction():
+def test_rotation_reward_is_the_papers_rate():
+    # 1.25 · θ̇ with θ̇ = Δθ / 15 ms: a 0.02 rad turn in one action gives 1.25 · 0.02 / 0.015 = 5/3
     e = cr.CubeRotationEnv(tactile="none", randomize=False, episode_steps=STEPS)
     plus, minus = _rotated_reward(e, 0.02), _rotated_reward(e, -0.02)
-    assert plus["rotation"] > 0 > minus["rotation"]
-    np.testing.assert_allclose(plus["rotation"], cr.W_ROTATION * 0.02, rtol=1e-3)
-    big = _rotated_reward(e, 0.3)
-    assert big["rotation"] == pytest.approx(cr.W_ROTATION * cr.MAX_STEP_ROTATION)  # clipped per step
-    # off-centre costs more than centred
+    assert plus["rotation"] == pytest.approx(5.0 / 3.0, rel=1e-3)
+    assert minus["rotation"] == pytest.approx(-5.0 / 3.0, rel=1e-3)
+    assert plus["fallen"] == 0.0
+    # the same turn about an axis in the palm plane pays (almost) nothing
     e.reset(seed=1)
     pose = e.cube_in_palm()
-    e.set_cube_in_palm(np.concatenate([pose[:3] + [0.03, 0.0, 0.0], pose[3:]]))
-    assert e._reward(np.zeros(e.action_dim))[1]["distance"] < _rotated_reward(e, 0.0)["distance"]
+    tilt, out = np.zeros(4), np.zeros(4)
+    mujoco.mju_axisAngle2Quat(tilt, np.array([1.0, 0.0, 0.0]), 0.02)
+    mujoco.mju_mulQuat(out, tilt, pose[3:])
+    e.set_cube_in_palm(np.concatenate([pose[:3], out]))
+    assert abs(e._reward(np.zeros(e.action_dim))[1]["rotation"]) < 1e-6
 
 
-def test_drop_penalty_once():
+def test_fallen_penalty_once():
     e = cr.CubeRotationEnv(tactile="none", randomize=False, episode_steps=STEPS)
     e.reset(seed=0)
     assert not e._dropped()
     e.set_object_pose(cr.CUBE, (0.45, 0.25, cr.TABLE_TOP_Z + cr.CUBE_HALF, 1.0, 0.0, 0.0, 0.0))
-    _, _, _, _, info = e.step(np.zeros(e.action_dim))
-    assert info["dropped"] and not info["success"]
-    assert info["reward_terms"]["drop"] == cr.DROP_PENALTY
-    _, _, _, _, info = e.step(np.zeros(e.action_dim))
-    assert info["dropped"] and info["reward_terms"]["drop"] == 0.0 and info["reward_terms"]["rotation"] == 0.0
+    _, r, terminated, _, info = e.step(np.zeros(e.action_dim))
+    assert info["dropped"] and not info["success"] and not terminated  # fixed-length episodes
+    assert info["reward_terms"]["fallen"] == -10.0 and r == pytest.approx(-10.0)
+    for _ in range(3):
+        _, r, terminated, _, info = e.step(np.zeros(e.action_dim))
+        assert info["dropped"] and info["reward_terms"]["fallen"] == 0.0 and info["reward_terms"]["rotation"] == 0.0
+        assert not terminated
+
+
+def test_config_changes_the_reward():
+    import dataclasses
+
+    cfg = dataclasses.replace(cr.CubeRotationEnv.default_config(), rotation=2.5, fallen=-1.0)
+    e = cr.CubeRotationEnv(tactile="none", randomize=False, episode_steps=STEPS, config=cfg)
+    assert _rotated_reward(e, 0.02)["rotation"] == pytest.approx(2.5 * 0.02 / 0.015, rel=1e-3)
+    with pytest.raises(TypeError, match="CubeRotationConfig"):
+        cr.CubeRotationEnv(config=base.TaskConfig())
 
 
 def test_success_reachable():
     e = cr.CubeRotationEnv(tactile="none", randomize=False, episode_steps=STEPS)
     e.reset(seed=0)
     assert not e._success()
-    for _ in range(int(np.ceil(cr.SUCCESS_ANGLE / 0.02)) + 1):
+    for _ in range(int(np.ceil(e.config.success_angle / 0.02)) + 1):
         pose = e.cube_in_palm()
         e.set_cube_in_palm(np.concatenate([pose[:3], _spin(pose[3:], 0.02)]))
         e._reward(np.zeros(e.action_dim))
-    assert e.angle >= cr.SUCCESS_ANGLE
+    assert e.angle >= np.pi / 2
     assert e._success()

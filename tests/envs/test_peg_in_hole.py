@@ -1,136 +1,112 @@
-"""peg_in_hole: env checker, determinism, snapshot, pre-grasp contacts, DR ranges, reward terms, success."""
+"""peg_in_hole (sideways insertion of a held cylinder): pre-grasp, ramp, reward terms, drop, return ordering."""
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 from vibeact import schema
 from vibeact.envs import peg_in_hole as pih
-from vibeact.envs.base import TACTILE_VARIANTS
 from vibeact.envs.peg_in_hole import PegInHoleEnv
 
 
 @pytest.fixture(scope="module")
 def env():
-    e = PegInHoleEnv(tactile="full", episode_steps=30)
+    e = PegInHoleEnv(tactile="none", episode_steps=400)
     e.reset(seed=0)
     return e
 
 
-@pytest.mark.parametrize("variant", ["none", "full"])
-def test_check_env(variant):
-    check_env(PegInHoleEnv(tactile=variant, episode_steps=10).unwrapped, skip_render_check=True)
+def _place_hole_at_depth(e: PegInHoleEnv, depth: float) -> None:
+    """Move the fixture along the held peg's axis so that its tip is ``depth`` past the mouth, centred."""
+    axis = e.peg_axis()
+    e.set_hole(e.peg_tip() - depth * axis, axis)
 
 
-def test_variants_tactile_size():
-    sizes = {}
-    for v in TACTILE_VARIANTS:
-        space = PegInHoleEnv(tactile=v, episode_steps=5).observation_space.spaces
-        sizes[v] = space["tactile"].shape[0] if "tactile" in space else 0
-    assert [sizes[v] for v in TACTILE_VARIANTS] == [0, 4, 8, 12, 12, 12]
-
-
-def _rollout(e, seed):
-    obs, _ = e.reset(seed=seed)
-    rng = np.random.default_rng(1)
-    out = [np.concatenate([v.ravel() for v in obs.values()])]
-    rewards = []
-    for _ in range(20):
-        obs, r, _, _, _ = e.step(rng.uniform(-1, 1, e.action_dim))
-        out.append(np.concatenate([v.ravel() for v in obs.values()]))
-        rewards.append(r)
-    return np.stack(out), np.asarray(rewards)
-
-
-def test_same_seed_same_rollout(env):
-    o1, r1 = _rollout(env, 5)
-    o2, r2 = _rollout(env, 5)
-    np.testing.assert_array_equal(o1, o2)
-    np.testing.assert_array_equal(r1, r2)
-
-
-def test_snapshot_restores_exactly(env):
-    env.reset(seed=3)
-    s1 = env.data.qpos.copy(), env.data.qvel.copy(), env.targets.copy()
-    env.step(np.ones(env.action_dim))
-    env.reset(seed=3)
-    s2 = env.data.qpos.copy(), env.data.qvel.copy(), env.targets.copy()
-    for a, b in zip(s1, s2, strict=True):
-        np.testing.assert_array_equal(a, b)
-
-
-def test_pregrasp_holds_peg_above_hole(env):
-    env.reset(seed=0)
-    touching = env.peg_touches()
-    assert touching.sum() >= 3 and touching[schema.FINGERS.index("thumb")]  # index, middle and thumb
-    above = env.peg_tip()[2] - (env.hole_pose()[2] + pih.HOLE_RIM_Z)
-    assert 0.015 < above < 0.05
-    assert env.peg_tilt() < np.deg2rad(8.0)
-    assert not env._dropped()
-    # the grasp survives idle actions
-    for _ in range(20):
-        _, _, _, _, info = env.step(np.zeros(env.action_dim))
-    assert not info["dropped"] and env.peg_touches().sum() >= pih.HOLD_TIPS
-
-
-def test_dr_in_range(env):
-    nominal = np.asarray(pih.HOLE_XY)
-    for seed in range(6):
+def test_pregrasp_holds_the_peg_on_ten_seeds(env):
+    held = 0
+    for seed in range(10):
         env.reset(seed=seed)
-        hole = env.hole_pose()
-        assert np.all(np.abs(hole[:2] - nominal) <= env.dr.pose_xy + 1e-9)
-        assert env._peg_offset() < pih.PEG_SLIDE + 0.006
+        dist, angle = env.peg_in_palm()
+        tips = env.peg_touches()
+        held += bool(tips.sum() >= 2 and tips[schema.FINGERS.index("thumb")] and dist < 0.01 and not env._dropped())
+        # the bore faces the tip, MOUTH_GAP ahead on its axis
+        mouth, r = env.hole_frame()
+        np.testing.assert_allclose(mouth - env.peg_tip(), pih.MOUTH_GAP * env.peg_axis(), atol=1e-9)
+        assert abs(env.peg_axis()[2]) < np.sin(np.deg2rad(15.0))  # sideways: the axis is near-horizontal
+    assert held >= 9
 
 
-def test_ramp_and_palm_step(env):
+def test_friction_band_is_narrowed():
+    e = PegInHoleEnv(tactile="none", episode_steps=5)
+    h = e.scene.objects[pih.PEG]
+    ratios = []
+    for seed in range(8):
+        e.reset(seed=seed)
+        ratios.append(e.model.geom_friction[h.geom_ids[0], 0] / 1.0)  # cylinder_peg.xml: μ0 = 1.0
+    ratios = np.array(ratios)
+    assert ((ratios >= 0.8 - 1e-9) & (ratios <= 1.2 + 1e-9)).all() and np.ptp(ratios) > 0.1
+
+
+def test_slow_start_ramp(env):
+    # 3 mm per action ramping linearly to 5 mm over 1.2 s = 80 actions, then 5 mm
+    for t, cap in ((0, 0.003), (40, 0.004), (80, 0.005), (300, 0.005)):
+        env.t = t
+        assert env.ramp() == pytest.approx(cap)
     env.reset(seed=0)
-    start = env._palm_cmd.copy()
+    start = env.palm_command
     a = np.zeros(env.action_dim)
     a[0] = 1.0
     env.step(a)
-    np.testing.assert_allclose(env._palm_cmd - start, [pih.PALM_STEP / pih.RAMP_STEPS, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(env.palm_command - start, [0.003, 0.0, 0.0], atol=1e-12)
+    a[0] = 0.5
+    env.step(a)  # t = 1: cap 3.025 mm, half of it
+    np.testing.assert_allclose(env.palm_command - start, [0.003 + 0.5 * (0.003 + 0.002 / 80), 0, 0], atol=1e-12)
 
 
-def test_approach_reward_direction(env):
+def test_reward_terms_on_constructed_states(env):
     env.reset(seed=0)
-    tip = env.peg_tip()
-    hole = env.hole_pose()
-    hole[:2] = tip[:2]
-    env.set_object_pose("peg_hole", hole)
-    env.data.qvel[:] = 0
-    mujoco.mj_forward(env.model, env.data)
-    aligned = env._reward(np.zeros(env.action_dim))[1]["approach"]
-    hole[0] += 0.03
-    env.set_object_pose("peg_hole", hole)
-    mujoco.mj_forward(env.model, env.data)
-    off = env._reward(np.zeros(env.action_dim))[1]["approach"]
-    assert aligned > off
+    cfg = env.config
+    # tip 12 mm in (bore 30 mm deep): depth 2 · 12/30 = 0.8; distance to the goal at 24 mm: −10 · 0.012 = −0.12
+    _place_hole_at_depth(env, 0.012)
+    terms = env._reward(np.zeros(env.action_dim))[1]
+    assert terms["depth"] == pytest.approx(0.8, abs=1e-9)
+    assert terms["distance"] == pytest.approx(-0.12, abs=1e-9)
+    assert terms["success"] == 0.0 and not env._success()
+    # past 80 % of the depth: +500 once
+    _place_hole_at_depth(env, 0.025)
+    terms = env._reward(np.zeros(env.action_dim))[1]
+    assert terms["success"] == cfg.success == 500.0 and env._success()
+    assert terms["depth"] == pytest.approx(2 * 0.025 / 0.03) and terms["distance"] == pytest.approx(-0.01)
+    assert env._reward(np.zeros(env.action_dim))[1]["success"] == 0.0  # one-shot
+    # outside the bore's cross-section the depth is zero
+    axis = env.peg_axis()
+    env.set_hole(env.peg_tip() - 0.01 * axis + [0.0, 0.0, 0.02], axis)
+    assert env.insertion_depth() == 0.0
 
 
-def test_insertion_and_success_state(env):
+def test_drop_penalty_once(env):
     env.reset(seed=0)
-    tip = env.peg_tip()
-    hole = env.hole_pose()
-    # raise the fixture around the held peg: its tip ends 25 mm below the rim
-    hole[:2] = tip[:2]
-    hole[2] = tip[2] + 0.025 - pih.HOLE_RIM_Z
-    env.set_object_pose("peg_hole", hole)
-    mujoco.mj_forward(env.model, env.data)
-    dxy, depth = env.insertion()
-    assert dxy < 1e-9 and depth == pytest.approx(0.025)
-    assert env._success()
-    _, terms = env._reward(np.zeros(env.action_dim))
-    assert terms["insert"] > 1.0 and terms["success"] == pih.SUCCESS_BONUS
-
-
-def test_drop_sets_info_and_penalty(env):
-    env.reset(seed=0)
-    env.set_object_pose("peg", (0.3, 0.3, 0.80, 1, 0, 0, 0))
+    env.set_object_pose(pih.PEG, (0.3, 0.3, 0.80, 1, 0, 0, 0))
+    _, r, terminated, _, info = env.step(np.zeros(env.action_dim))
+    assert info["dropped"] and not info["success"] and not terminated
+    assert info["reward_terms"]["drop"] == -200.0 and r == pytest.approx(-200.0)
     _, r, _, _, info = env.step(np.zeros(env.action_dim))
-    assert info["dropped"] and not info["success"]
-    assert info["reward_terms"]["drop"] == pih.DROP_PENALTY and r == pytest.approx(pih.DROP_PENALTY)
-    _, r, _, _, info = env.step(np.zeros(env.action_dim))
-    assert info["dropped"] and r == 0.0  # latched, paid once
+    assert info["dropped"] and info["reward_terms"]["drop"] == 0.0 and r == 0.0
+
+
+def test_scripted_approach_beats_random(env):
+    def run(policy) -> float:
+        env.reset(seed=3)
+        total = 0.0
+        for _ in range(100):
+            total += env.step(policy())[1]
+        return total
+
+    def scripted() -> np.ndarray:
+        a = np.zeros(env.action_dim)
+        a[:3] = np.clip((env.goal() - env.peg_tip()) / 0.005, -0.3, 0.3)  # a slow move toward the goal
+        return a
+
+    rng = np.random.default_rng(0)
+    assert run(scripted) > run(lambda: rng.uniform(-1, 1, env.action_dim))

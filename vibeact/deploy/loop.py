@@ -280,8 +280,8 @@ class ControlLoop:
         if self.sim is not None:
             # the env's held camera frame, as training sees it: one frame per env step at most (the env's reset
             # already took the frame of step 0; asking again at the same step would draw a second one)
-            if self._cloud_t == env.t and getattr(env, "_cloud", None) is not None:
-                return env._cloud.copy()
+            if self._cloud_t == env.t and (held := env.held_point_cloud()) is not None:
+                return held
             self._cloud_t = env.t
             return env.point_cloud()
         return np.asarray(self.point_cloud(), dtype=np.float32)
@@ -291,7 +291,7 @@ class ControlLoop:
         if self.sim is None:  # the shadow env: measured joints, last command
             env.data.qpos[env.scene.qpos_adr] = q
             mujoco.mj_kinematics(env.model, env.data)
-        return np.asarray(env._targets(action), dtype=np.float64)
+        return env.action_targets(action)
 
     # ── episodes ──
     def reset(self, seed: int | None = None) -> None:
@@ -305,11 +305,7 @@ class ControlLoop:
             self.estimated.reset()
         q, _ = self._joint_state()
         if self.sim is None:  # the shadow env starts where the robot is (see the module docstring)
-            env.data.qpos[env.scene.qpos_adr] = q
-            mujoco.mj_kinematics(env.model, env.data)
-            env.targets = q.copy()
-            env.t = 0
-            env._task_reset()
+            env.start_episode_at(q)
         self.safety.reset(q)
         self.z = np.zeros(schema.TACTILE_DIM)
         self._last_audio_t = self._audio_clock()

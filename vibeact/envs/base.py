@@ -67,12 +67,13 @@ _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 GRASPS_DIR = ASSETS_DIR / "grasps"
 
 
-def load_grasp(path: str | Path, shapes: Mapping[str, tuple[int, ...]], author: str) -> dict:
-    """An authored grasp JSON whose numeric fields ``shapes`` must have those shapes; ``author`` is the module
-    whose ``python -m <author> --author`` writes it (named in the error when the file is missing)."""
+def load_grasp(path: str | Path, shapes: Mapping[str, tuple[int, ...]], task: str) -> dict:
+    """An authored grasp JSON whose numeric fields ``shapes`` must have those shapes; ``task`` is the task whose
+    ``python -m vibeact.envs.authoring <task>`` writes it (named in the error when the file is missing)."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: authored grasp not found; write it with `python -m {author} --author`")
+        raise FileNotFoundError(f"{path}: authored grasp not found; write it with "
+                                f"`python -m vibeact.envs.authoring {task}`")
     grasp = json.loads(path.read_text())
     for key, shape in shapes.items():
         value = np.asarray(grasp.get(key, []), dtype=np.float64)
@@ -83,22 +84,51 @@ def load_grasp(path: str | Path, shapes: Mapping[str, tuple[int, ...]], author: 
 
 @dataclass(frozen=True)
 class Randomization:
-    """Per-episode domain randomisation (uniform ranges; σ for the noises)."""
+    """Per-episode domain randomisation, the paper's Table S.3 (uniform ranges unless said otherwise).
 
-    friction_scale: tuple[float, float] = (0.7, 1.3)
-    mass_scale: tuple[float, float] = (0.8, 1.2)
-    #: Object position offset [m] (uniform ± per horizontal axis) and yaw offset [rad]; tasks apply them.
-    pose_xy: float = 0.01
-    pose_yaw: float = 0.1
-    #: Hand servo noise: Gaussian σ [rad] added to every hand joint target at every action.
+    The base applies friction, mass, servo noise and the camera's; a task applies the pose axes its row of the
+    table names (object xy/yaw and the wrist for the climbs, the assembly xy for the nut, the COM for the cube)."""
+
+    #: Object friction μ ~ U(lo, hi)·μ0, one draw per object per episode (peg-in-hole narrows it to (0.8, 1.2)).
+    friction_scale: tuple[float, float] = (0.5, 1.5)
+    #: Object mass m ~ U(lo, hi)·m0, baked into a freshly compiled model (inertia rescales with it).
+    mass_scale: tuple[float, float] = (0.7, 1.3)
+    #: Object initial xy offset [m] (uniform ± per axis: the climbs' object, the nut's assembly).
+    object_xy: float = 0.015
+    #: Object initial yaw offset [rad] (uniform ±: the climbs).
+    object_yaw: float = float(np.deg2rad(10.0))
+    #: Wrist re-randomisation after the climbs' pre-grasp: rotation about the wrist-local z [rad] (uniform ±),
+    #: xy offset [m] (uniform ± per axis) and z offset range [m].
+    wrist_yaw: float = float(np.deg2rad(90.0))
+    wrist_xy: float = 0.04
+    wrist_z: tuple[float, float] = (-0.01, 0.06)
+    #: Hand servo noise: Gaussian σ [rad] on the 16 hand ctrl setpoints every action, clipped to the joint limits.
     servo_noise: float = 0.01
+    #: Cube centre-of-mass offset [m] (uniform ± per axis: cube_rotation).
+    cube_com: float = 0.005
     camera: CameraNoise = field(default_factory=CameraNoise)
 
     def off(self) -> Randomization:
-        return Randomization((1.0, 1.0), (1.0, 1.0), 0.0, 0.0, 0.0, NO_NOISE)
+        """No randomisation at all (nominal physics, noiseless camera)."""
+        return Randomization((1.0, 1.0), (1.0, 1.0), 0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 0.0, 0.0, NO_NOISE)
 
 
 DEFAULT_RANDOMIZATION = Randomization()
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """What every task shares (the paper's values); a task's config subclasses it with its reward terms.
+
+    Pass one to ``gym.make(id, config=...)``; :meth:`RigEnv.default_config` gives the task's defaults, and
+    ``dataclasses.replace`` changes any field."""
+
+    #: Fixed episode length [actions] (Table S.2: 400 RL steps).
+    episode_steps: int = EPISODE_STEPS
+    #: Shared auxiliary terms: -action_magnitude·‖a_t‖² and -action_smoothness·‖a_t − a_{t−1}‖² (a_{−1} = 0).
+    action_magnitude: float = 5e-4
+    action_smoothness: float = 5e-3
+    randomization: Randomization = field(default_factory=Randomization)
 
 
 @dataclass
@@ -112,7 +142,10 @@ class Snapshot:
 class RigEnv(gym.Env):
     """xArm7 + LEAP hand on the table, a task's objects, tactile + point-cloud + proprioception observations."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": schema.CONTROL_HZ}
+    #: ``render()`` image size [px] and the viewpoint (a free camera aimed at the task origin).
+    render_size: tuple[int, int] = (480, 640)
+    render_view: tuple[float, float, float] = (0.9, 150.0, -25.0)  # distance [m], azimuth, elevation [deg]
 
     #: The task's objects (nominal poses); the first one is the task object (friction/mass randomised, watched).
     objects: tuple[ObjectPlacement, ...] = ()
@@ -124,16 +157,30 @@ class RigEnv(gym.Env):
     #: the per-episode mass randomisation scales from it.
     object_mass: dict[str, float] = {}
 
-    def __init__(self, tactile: str = "full", randomize: bool = True, episode_steps: int = EPISODE_STEPS,
+    #: The task's config class (its :meth:`default_config` is ``config_class()``).
+    config_class: type[TaskConfig] = TaskConfig
+
+    def __init__(self, tactile: str = "full", randomize: bool = True, episode_steps: int | None = None,
                  n_points: int | None = None, randomization: Randomization | None = None,
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None, config: TaskConfig | None = None) -> None:
         if tactile not in TACTILE_VARIANTS:
             raise ValueError(f"tactile variant {tactile!r}: expected one of {TACTILE_VARIANTS}")
+        cfg = self.default_config() if config is None else config
+        if not isinstance(cfg, self.config_class):
+            raise TypeError(f"{type(self).__name__}: config must be a {self.config_class.__name__}, got "
+                            f"{type(cfg).__name__}")
+        if episode_steps is not None:
+            cfg = dataclasses.replace(cfg, episode_steps=int(episode_steps))
+        if randomization is not None:
+            cfg = dataclasses.replace(cfg, randomization=randomization)
+        self.config = cfg
         self.tactile_variant = tactile
-        self.episode_steps = int(episode_steps)
+        self.episode_steps = int(cfg.episode_steps)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r}: expected one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
-        dr = randomization or DEFAULT_RANDOMIZATION
-        self.dr = dr if randomize else dr.off()
+        self._renderer: mujoco.Renderer | None = None
+        self.dr = cfg.randomization if randomize else cfg.randomization.off()
         cam = self.camera if n_points is None else dataclasses.replace(self.camera, n_points=n_points)
         self.scene: Scene = build_scene(RigConfig(), list(self.objects))
         self.mjspec = self.scene.spec
@@ -163,6 +210,12 @@ class RigEnv(gym.Env):
         self.contact = np.zeros(schema.NUM_FINGERS, dtype=bool)
         self.slip_speed = np.zeros(schema.NUM_FINGERS)
         self.normal_force = np.zeros(schema.NUM_FINGERS)
+        self.prev_action = np.zeros(self.action_dim)
+
+    @classmethod
+    def default_config(cls) -> TaskConfig:
+        """The task's configuration as the paper states it (our choices where it is silent: ``docs/tasks.md``)."""
+        return cls.config_class()
 
     # ── model ──
     def _compile(self, mass_scale: float) -> None:
@@ -203,8 +256,9 @@ class RigEnv(gym.Env):
 
     # ── physics ──
     def apply_targets(self, targets: np.ndarray, noise: np.ndarray | None = None) -> None:
+        """Set the 23 joint targets (clipped to the joint ranges); ``noise`` is added to the ctrl only (clipped)."""
         self.targets = np.clip(targets, self.q_lo, self.q_hi)
-        ctrl = self.targets if noise is None else self.targets + noise
+        ctrl = self.targets if noise is None else np.clip(self.targets + noise, self.q_lo, self.q_hi)
         self.data.ctrl[self._act] = ctrl
 
     def hold(self, targets: np.ndarray, actions: int) -> None:
@@ -303,7 +357,11 @@ class RigEnv(gym.Env):
         self._cloud = None
         self._read_contacts()
         self.z = np.zeros(schema.TACTILE_DIM)
+        self.prev_action = np.zeros(self.action_dim)
         self._task_reset()
+        if self._renderer is not None:
+            self._renderer.close()  # the model was recompiled
+            self._renderer = None
         return self._observation(), self._info()
 
     def step(self, action):
@@ -330,15 +388,63 @@ class RigEnv(gym.Env):
         self._read_contacts()
         self.z = self._stream.step(self.contact, self.slip_speed)
         reward, terms = self._reward(action)
+        cfg = self.config
+        terms["action_magnitude"] = -cfg.action_magnitude * float(action @ action)
+        da = action - self.prev_action
+        terms["action_smoothness"] = -cfg.action_smoothness * float(da @ da)
+        self.prev_action = np.array(action, dtype=np.float64)
+        reward += terms["action_magnitude"] + terms["action_smoothness"]
         info = self._info()
         info["reward_terms"] = terms
         return float(reward), info
+
+    # ── public pieces of a step, for the deployment loop's shadow env ──
+    def action_targets(self, action: np.ndarray) -> np.ndarray:
+        """The 23 joint targets that ``action`` (clipped to [-1, 1]) commands from the current state."""
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(self.action_dim), -1.0, 1.0)
+        return np.asarray(self._targets(a), dtype=np.float64)
+
+    def held_point_cloud(self) -> np.ndarray | None:
+        """The camera frame the last observation used (None before the first)."""
+        return None if self._cloud is None else self._cloud.copy()
+
+    def start_episode_at(self, q: np.ndarray) -> None:
+        """Begin an episode from measured joints ``q`` (23,) instead of a reset (the real rig's shadow env):
+        kinematics at ``q``, targets = ``q``, step 0, the task's per-episode bookkeeping."""
+        q = np.asarray(q, dtype=np.float64)
+        self.data.qpos[self.scene.qpos_adr] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        self.targets = q.copy()
+        self.t = 0
+        self.prev_action = np.zeros(self.action_dim)
+        self._task_reset()
 
     def point_cloud(self) -> np.ndarray:
         """The camera's latest frame (a new one every ``camera.every`` actions, held in between)."""
         if self.t % self.cam.config.every == 0 or self._cloud is None:
             self._cloud = np.clip(self.cam.points(self.model, self.data, self.np_random), -1.0, 1.0)
         return self._cloud.copy()
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (H, W, 3) uint8 of the scene (``render_mode="rgb_array"``; offscreen MuJoCo: headless
+        machines need ``MUJOCO_GL=egl`` set before mujoco is imported); None for other modes."""
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            h, w = self.render_size
+            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+            cam = mujoco.MjvCamera()
+            cam.lookat[:] = self.task_origin
+            cam.distance, cam.azimuth, cam.elevation = self.render_view
+            self._render_cam = cam
+        self._renderer.update_scene(self.data, camera=self._render_cam)
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()
 
     def _observation(self) -> dict[str, np.ndarray]:
         return self.obs_spec.build(self.q(), self.targets, self.z, self.point_cloud())

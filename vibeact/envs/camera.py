@@ -8,11 +8,10 @@ rays (``benchmarks/envs.py`` prints both).
 
 Noise of a depth sensor, drawn per episode (:meth:`DepthCamera.randomize`) or per frame:
 
-* extrinsics jitter — the camera's position and orientation moved by a small random offset each episode;
-* depth noise — Gaussian noise along each ray, growing with the square of the depth (structured-light
-  sensors behave so), per frame;
-* pixel dropout — a random fraction of pixels returns nothing, per frame;
-* lateral jitter — every point moved perpendicular to its ray (Gaussian), per frame.
+* extrinsics jitter — the camera's position and orientation moved by a random offset each episode;
+* depth noise — Gaussian noise along each ray (σ drawn per episode), per pixel and frame;
+* pixel dropout — a random fraction (drawn per episode) of pixels returns nothing, per frame;
+* lateral jitter — every kept point moved perpendicular to its ray (Gaussian, σ drawn per episode), per frame.
 
 More hits than points: an even spread over the scan order (random phase); fewer: the hits, then repeats of
 them (a PointNet max-pool is blind to duplicates); an empty view gives all zeros. The camera delivers a frame
@@ -48,16 +47,20 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class CameraNoise:
-    """Depth-sensor randomisation (standard deviations / fractions)."""
+    """Depth-sensor randomisation (the paper's Table S.3): extrinsics jitter (uniform ±, per axis, per episode) and
+    the per-episode ranges of the pixel noises, each drawn once per episode (uniform) and applied per frame."""
 
-    pos_jitter: float = 0.01  # m, per axis, per episode (uniform ±)
-    rot_jitter: float = np.deg2rad(2.0)  # rad, per axis, per episode (uniform ±)
-    depth_noise: float = 0.002  # m at 1 m depth, scaled by depth², per ray and frame (Gaussian σ)
-    dropout: float = 0.03  # fraction of pixels lost per frame
-    lateral_jitter: float = 0.001  # m, perpendicular to the ray, per point and frame (Gaussian σ)
+    pos_jitter: float = 0.05  # m
+    rot_jitter: float = float(np.deg2rad(10.0))  # rad
+    #: σ of the Gaussian depth noise per pixel [m].
+    depth_noise: tuple[float, float] = (0.002, 0.012)
+    #: Fraction of pixels masked before unprojection.
+    dropout: tuple[float, float] = (0.05, 0.30)
+    #: σ of the in-plane (perpendicular to the ray) Gaussian noise per kept pixel [m].
+    lateral_jitter: tuple[float, float] = (0.001, 0.005)
 
 
-NO_NOISE = CameraNoise(0.0, 0.0, 0.0, 0.0, 0.0)
+NO_NOISE = CameraNoise(0.0, 0.0, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
 
 
 def _look_at(pos: np.ndarray, lookat: np.ndarray) -> np.ndarray:
@@ -108,28 +111,35 @@ class DepthCamera:
             pos = pos + rng.uniform(-self.noise.pos_jitter, self.noise.pos_jitter, 3)
             rot = _small_rotation(rng.uniform(-self.noise.rot_jitter, self.noise.rot_jitter, 3)) @ rot
         self.pos, self.rot = pos, rot
+        nz = self.noise
+        if rng is None:
+            self.depth_sigma = self.dropout = self.lateral_sigma = 0.0
+        else:
+            self.depth_sigma = float(rng.uniform(*nz.depth_noise))
+            self.dropout = float(rng.uniform(*nz.dropout))
+            self.lateral_sigma = float(rng.uniform(*nz.lateral_jitter))
         self._rays_world = np.ascontiguousarray(self._rays_cam @ rot.T).reshape(-1)
 
     def points(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator | None = None,
                out: np.ndarray | None = None) -> np.ndarray:
         """(n_points, 3) float32 points in the task frame (world axes, origin at the task origin)."""
-        c, nz = self.config, self.noise
+        c = self.config
         mujoco.mj_multiRay(model, data, self.pos, self._rays_world, None, 0, -1, self._geomid, self._dist, None,
                            self.n_rays, c.max_depth)
         hit = self._geomid >= 0
         noisy = rng is not None
-        if noisy and nz.dropout > 0:
-            hit &= rng.random(self.n_rays) >= nz.dropout
+        if noisy and self.dropout > 0:
+            hit &= rng.random(self.n_rays) >= self.dropout
         idx = np.flatnonzero(hit)
         n = len(idx)
         depth = self._dist[idx]
-        if noisy and nz.depth_noise > 0:
-            depth *= 1.0 + rng.standard_normal(n) * (nz.depth_noise * depth)
+        if noisy and self.depth_sigma > 0:
+            depth += rng.standard_normal(n) * self.depth_sigma
         pts = self._rays_world.reshape(-1, 3)[idx]
         pts *= depth[:, None]
         pts += self.pos - self.origin
-        if noisy and nz.lateral_jitter > 0:
-            pts += rng.standard_normal((n, 2)) @ (nz.lateral_jitter * self.rot[:, :2].T)
+        if noisy and self.lateral_sigma > 0:
+            pts += rng.standard_normal((n, 2)) @ (self.lateral_sigma * self.rot[:, :2].T)
         pts = pts[((pts >= self._lo) & (pts <= self._hi)).all(axis=1)]
         if out is None:
             out = np.zeros((c.n_points, 3), dtype=np.float32)

@@ -34,8 +34,9 @@ are within :data:`PRESS_TOL` of the force and the pair within :data:`CENTRE_TOL`
 :data:`PRESS_SETTLED` periods (at most :data:`PRESS_PERIODS`; typically 15-25).
 
 The arm configurations of phases 2–4 and the fingers' authored touch values ``s`` are made once by
-:func:`author` (``python -m vibeact.envs.climb --author`` rewrites ``assets/grasps/<task>.json``; the JSON
-says how it was made); phase 5 starts from :data:`BACKOFF_S` before the authored touch.
+``python -m vibeact.envs.authoring <task>`` (``vibeact/envs/authoring/climb.py``), which rewrites
+``assets/grasps/<task>.json`` (the JSON says how it was made); phase 5 starts from :data:`BACKOFF_S` before the
+authored touch.
 
 Action (23-D, ``schema.JOINTS`` order)
 --------------------------------------
@@ -75,9 +76,7 @@ touching whatever the offset. Object masses: :attr:`ClimbObject.mass` overrides 
 
 from __future__ import annotations
 
-import argparse
-import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
@@ -86,7 +85,7 @@ import numpy as np
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
-from vibeact.envs.base import HAND_DELTA, RigEnv
+from vibeact.envs.base import HAND_DELTA, Randomization, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
 
 # ── reward weights and thresholds (ours) ──
@@ -192,12 +191,28 @@ class ClimbObject:
         return (OBJECT_X + hx, 0.0, TABLE_TOP_Z + self.half[2], *q)
 
 
+def _climb_randomization() -> Randomization:
+    # NOT the paper's Table S.3 yet: this standing-object climb cannot re-close on an object moved by the paper's
+    # ±1.5 cm / ±10° or hold it under U(0.5, 1.5) friction; its rewrite as the paper's held-object climb (wrist
+    # re-randomisation included) is open (docs/tasks.md)
+    return Randomization(friction_scale=(0.7, 1.3), mass_scale=(0.8, 1.2), object_xy=0.01, object_yaw=0.1,
+                         wrist_yaw=0.0, wrist_xy=0.0, wrist_z=(0.0, 0.0))
+
+
+@dataclass(frozen=True)
+class ClimbConfig(TaskConfig):
+    """The climbs' configuration (their reward weights are still the module constants below: see docs/tasks.md)."""
+
+    randomization: Randomization = field(default_factory=_climb_randomization)
+
+
 class ClimbEnv(RigEnv):
     """Walk the fingertips up an upright object's side without tipping it or pushing it away."""
 
     task: str = ""
     obj: ClimbObject
     action_dim = schema.NUM_JOINTS
+    config_class = ClimbConfig
     camera = CameraConfig(pos=(0.95, -0.45, 1.15), lookat=(0.50, 0.0, 0.86), fovy_deg=40.0)
 
     def __init__(self, *args, **kwargs) -> None:
@@ -380,8 +395,8 @@ class ClimbEnv(RigEnv):
             self.move(t, n, settle=4)
 
     def _randomize(self, rng: np.random.Generator) -> None:
-        dx, dy = rng.uniform(-0.5 * self.dr.pose_xy, 0.5 * self.dr.pose_xy, 2)
-        dyaw = rng.uniform(-0.5 * self.dr.pose_yaw, 0.5 * self.dr.pose_yaw)
+        dx, dy = rng.uniform(-0.5 * self.dr.object_xy, 0.5 * self.dr.object_xy, 2)
+        dyaw = rng.uniform(-0.5 * self.dr.object_yaw, 0.5 * self.dr.object_yaw)
         self._rot = np.array(self.obj.rot, dtype=float)
         if dx == dy == dyaw == 0.0:
             return
@@ -501,140 +516,5 @@ def grasp_path(task: str) -> Path:
 def load_grasp(task: str) -> dict[str, np.ndarray]:
     shapes = {"approach": (APPROACH_WAYPOINTS, 7), "descend": (7,), "move_in": (7,),
               "touch_s": (len(ENVS[task].obj.fingers),)}
-    raw = base.load_grasp(grasp_path(task), shapes, "vibeact.envs.climb")
+    raw = base.load_grasp(grasp_path(task), shapes, task)
     return {key: np.asarray(raw[key], dtype=np.float64) for key in shapes}
-
-
-def _palm_targets(obj: ClimbObject) -> dict[str, np.ndarray]:
-    x = OBJECT_X - PALM_REACH
-    z = TABLE_TOP_Z + obj.palm_height
-    y = obj.palm_y
-    return {"approach": np.array([x - APPROACH_BACK, y, z + APPROACH_UP]),
-            "descend": np.array([x - APPROACH_BACK, y, z]), "move_in": np.array([x, y, z])}
-
-
-def _ik(palm: dict[str, np.ndarray], n_path: int = APPROACH_WAYPOINTS) -> dict[str, np.ndarray]:
-    """Arm configurations: a joint-space path home → approach (``n_path`` waypoints), then descend and move in."""
-    import mink
-
-    from vibeact.clone.scene import RigConfig, build_scene
-
-    scene = build_scene(RigConfig(), [])
-    m = scene.model
-    cfg = mink.Configuration(m)
-    q0 = m.qpos0.copy()
-    q0[scene.qpos_adr] = scene.home_q
-    cfg.update(q0)
-    frame = mink.FrameTask("hand/palm", "body", position_cost=1.0, orientation_cost=1.0, lm_damping=1e-3)
-    posture = mink.PostureTask(m, cost=1e-3)
-    posture.set_target(q0)
-    limits = [mink.ConfigurationLimit(m)]
-    goal_rot = mink.SO3.from_matrix(PALM_ROT)
-
-    def solve(pos: np.ndarray, rot: mink.SO3, iters: int) -> np.ndarray:
-        frame.set_target(mink.SE3.from_rotation_and_translation(rot, pos))
-        for _ in range(iters):  # warm-started from the previous waypoint: a continuous path, the home branch
-            vel = mink.solve_ik(cfg, [frame, posture], 0.02, "daqp", limits=limits)
-            cfg.integrate_inplace(vel, 0.02)
-        return cfg.q[scene.arm_qpos_adr].copy()
-
-    q_home = cfg.q[scene.arm_qpos_adr].copy()
-    q_app = solve(palm["approach"], goal_rot, 600)  # straight from home: the branch with the wrist above the palm
-    path = [q_home + (q_app - q_home) * k / n_path for k in range(1, n_path + 1)]
-    out = {"approach": np.stack(path)}
-    for key in ("descend", "move_in"):
-        out[key] = solve(palm[key], goal_rot, 300)
-    return out
-
-
-def author(task: str, write: bool = True) -> dict:
-    """Author the pre-grasp of ``task``: IK for phases 2–4, close-until-touch from ``s = 0`` for phase 5."""
-    cls = ENVS[task]
-    obj = cls.obj
-    palm = _palm_targets(obj)
-    aim = {k: v.copy() for k, v in palm.items()}
-    env = cls.__new__(cls)
-    # a throw-away grasp so the env can be built, then the phases are run by hand
-    env._grasp = {"touch_s": np.zeros(len(obj.fingers))}
-    RigEnv.__init__(env, tactile="none", randomize=False, episode_steps=1)
-    ClimbEnv._post_init(env)
-    palm_body = env.model.body(env.scene.rig.hand_prefix + env.scene.rig.hand_root_body).id
-    for _ in range(IK_CORRECTIONS + 1):  # the arm servos sag under gravity: aim the IK off by the measured error
-        arm = _ik(aim)
-        env._grasp.update(arm)
-        mujoco.mj_resetData(env.model, env.data)
-        env.data.qpos[env.scene.qpos_adr] = env.scene.home_q
-        env.set_object_pose(obj.name, obj.pose())
-        env.apply_targets(env.scene.home_q)
-        mujoco.mj_forward(env.model, env.data)
-        env._arm_phases()
-        err = env.data.xpos[palm_body] - palm["move_in"]
-        aim["move_in"] = aim["move_in"] - err
-        aim["descend"] = aim["descend"] - err
-    palm_error = float(np.linalg.norm(err))
-    # slow first close from open: where each finger first touches
-    s = np.zeros(len(obj.fingers))
-    touch = np.full(len(obj.fingers), np.nan)
-    t = env.targets.copy()
-    for _ in range(200):
-        on = env.object_contacts()
-        for i, f in enumerate(obj.fingers):
-            if np.isnan(touch[i]):
-                if on[f]:
-                    touch[i] = s[i]
-                else:
-                    s[i] += 0.25 * CLOSE_DS
-            base = schema.NUM_ARM_JOINTS + 4 * f
-            t[base: base + 4] = env.finger_config(f, s[i])
-        if not np.isnan(touch).any():
-            break
-        env.hold(t, 1)
-    if np.isnan(touch).any():
-        raise RuntimeError(f"{task}: fingers {[schema.FINGERS[f] for f in obj.fingers]} touch at {touch}: some "
-                           "never touched the object")
-    record = {
-        "task": task,
-        "made_by": "vibeact.envs.climb.author: mink IK (palm body orientation PALM_ROT: fingers down, palm "
-                   "facing +x; posture task toward home; targets re-aimed IK_CORRECTIONS times by the measured "
-                   "palm error) for the palm positions of phases 2-4; touch_s: closing value (CLOSE_DIR scale) at "
-                   "which each finger first touched the object in a slow close from open",
-        "object": obj.name,
-        "object_pose": list(obj.pose()),
-        "palm_positions": {k: v.tolist() for k, v in palm.items()},
-        "approach": arm["approach"].round(6).tolist(),
-        "descend": arm["descend"].tolist(),
-        "move_in": arm["move_in"].tolist(),
-        "ik_aim": {k: v.tolist() for k, v in aim.items()},
-        "palm_error_m": round(palm_error, 5),
-        "fingers": [schema.FINGERS[f] for f in obj.fingers],
-        "touch_s": touch.round(4).tolist(),
-        "close_dir": {"mcp_pip_dip": CLOSE_DIR.tolist(), "rot": list(obj.rot)},
-        "arm_joints": list(schema.ARM_JOINTS),
-    }
-    if write:
-        GRASP_DIR.mkdir(parents=True, exist_ok=True)
-        grasp_path(task).write_text(json.dumps(record, indent=1) + "\n")
-    return record
-
-
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--author", action="store_true", help="rewrite assets/grasps/{cracker,peg}_climb.json")
-    ap.add_argument("--task", choices=tuple(ENVS), action="append")
-    args = ap.parse_args(argv)
-    tasks = args.task or list(ENVS)
-    for task in tasks:
-        if args.author:
-            rec = author(task)
-            print(f"{task}: wrote {grasp_path(task)}; touch_s {rec['touch_s']}")
-        for randomize in (False, True):
-            env = ENVS[task](tactile="full", randomize=randomize)
-            for seed in range(3 if randomize else 1):
-                env.reset(seed=seed)
-                print(f"{task} dr={randomize} seed {seed}: tips on object {env.on_object.astype(int).tolist()}, "
-                      f"heights {env.tip_heights().round(3).tolist()}, h̄ {env.contact_height()}, "
-                      f"tilt {np.rad2deg(env.tilt()):.2f} deg, object {env.object_pose()[:3].round(4).tolist()}")
-
-
-if __name__ == "__main__":
-    main()

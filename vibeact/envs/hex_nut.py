@@ -15,38 +15,33 @@ changes the assembled MjSpec once, before the first compile:
   collides with the nut only (:data:`COLLAR_BIT`): six sphere-box contacts, normals within ~7 deg of vertical.
   The nut still collides with the shaft (no exclude), so it stays on it.
 
-Pre-grasp (once per env instance, ``assets/grasps/hex_nut_fingers.json``, made by :func:`author_grasp`): the arm
-at the authored settled joints (PalmIK from the home pose to :data:`PALM_START`, palm facing down, above and -x
-of the nut) with the IK joints as targets, the hand at the settled configuration with the index / middle / ring
-fingertips hanging beside the nut's side flats at 118 / 180 / 242 deg about its axis (:data:`AUTHOR_TIPS`), the
-targets :data:`AUTHOR_PRESS` further in so they press lightly; thumb open; then :data:`SETTLE_ACTIONS` control
-periods. All three tips touch the nut after every reset (seeds 0-9). Moving the palm +y drags the tips along the
+Pre-grasp (Table S.4: authored grasp snap, once per env instance; ``assets/grasps/hex_nut_fingers.json``, made by
+``python -m vibeact.envs.authoring hex_nut_fingers``): the arm and hand are set to the authored settled joints
+(palm down, above and -x of the nut; index / middle / ring fingertips beside the nut's side flats, targets pressing
+lightly, thumb open), then :data:`SETTLE_ACTIONS` control periods. Moving the palm +y drags the tips along the
 flats and turns the nut clockwise seen from above.
+
+The nut turns on a **hinge** (the paper's nut env): two ``connect`` equality constraints pin two points of the
+nut's axis to the bolt's axis, so only the rotation about it is free (the nut keeps its free joint, as every
+object of the clone does); θ_hinge is the nut's yaw.
 
 Action (19,): palm xyz delta (:data:`PALM_STEP` at |a| = 1, via :class:`vibeact.envs.ik.PalmIK` with one IK
 iteration per action, orientation held, within :data:`WORKSPACE_LO`/:data:`WORKSPACE_HI` of the start) and 16
 hand target deltas (``base.HAND_DELTA`` at |a| = 1).
 
-Reward (ours; the paper's appendix was not available; weights are the constants below)
--------------------------------------------------------------------------------------
-* ``spin`` = SPIN_W * clip(-Δψ, -SPIN_CLIP, SPIN_CLIP): Δψ the nut's yaw change over the action (wrapped),
-  so clockwise (negative yaw rate about world z) pays;
-* ``ratchet`` = RATCHET_BONUS when a fingertip touches the nut again after having been off it for at least
-  RATCHET_OFF actions (it had touched it before lifting), provided the nut kept the rotation it had when
-  that finger lifted off (accumulated clockwise rotation now ≥ at lift-off - RATCHET_TOL) and has gained at
-  least RATCHET_GAIN since the last ratchet bonus (tapping in place pays nothing);
-* ``action`` = -ACTION_W * mean(a²);
-* ``drop`` = DROP_PENALTY once when the nut is pushed off the shaft (its centre farther than DROP_RADIAL
-  from the shaft axis, or its bottom above the shaft's top); latched, every other term is 0 from then on.
-
-Success: accumulated clockwise rotation ≥ SUCCESS_ROTATION (π/3, one flat), not dropped.
-Randomisation (per episode): the nut's yaw ±``dr.pose_yaw`` about the shaft, then SETTLE_RESET periods.
+Reward (the paper's "Nut and nut_fingers", :class:`HexNutConfig`): ``+8·(−θ̇)₊`` (clockwise spin rate [rad/s]),
+``+1`` per fingertip on the nut per action, ``−0.1·‖q_hand − q*‖²`` (q*: the authored grip), ``−15`` once on a
+drop, ``−50`` per metre of the wrist above its ceiling; the fingers variant adds ``+200·ΔR_best`` (ratchet on the
+best clockwise revolutions so far), ``+5·min(R, 1)``, ``+500`` per clockwise revolution of each touching
+fingertip about the axis (ratchet per finger) and a hold-with-freshness bonus. Dropped (ours: a hinged nut cannot
+fall): no fingertip on the nut for ``drop_actions`` consecutive actions. Success (ours): R ≥ ``success_revolutions``.
+Randomisation: the assembly (bolt, nut, hinge, collar) moved by ±1.5 cm in xy per episode, the arm following it
+(the authored grasp is relative to the nut).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -55,9 +50,9 @@ import numpy as np
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
-from vibeact.envs.base import HAND_DELTA, RigEnv
+from vibeact.envs.base import HAND_DELTA, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
-from vibeact.envs.ik import FINGER_JOINTS, PALM_SITE, PalmActions, PalmIK, finger_ik
+from vibeact.envs.ik import PALM_SITE, PalmActions, PalmIK
 
 GRASP_FILE: Path = base.GRASPS_DIR / "hex_nut_fingers.json"
 
@@ -91,32 +86,49 @@ IK_ITERATIONS = 1
 WORKSPACE_LO = (-0.04, -0.04, -0.03)
 WORKSPACE_HI = (0.04, 0.04, 0.04)
 
-SPIN_W = 20.0
-SPIN_CLIP = 0.1  # rad per action
-RATCHET_BONUS = 1.0
-RATCHET_OFF = 2
-RATCHET_TOL = 0.02
-RATCHET_GAIN = 0.05
-ACTION_W = 0.01
-DROP_PENALTY = -10.0
-#: The shaft (0.011) in the hole (0.012 flats, 0.0139 corners) allows < 3 mm; farther means it left the shaft.
+#: The shaft (0.011) in the hole (0.012 flats, 0.0139 corners) allows < 3 mm of play.
 DROP_RADIAL = 0.01
-SUCCESS_ROTATION = np.pi / 3
+#: Points of the nut's axis pinned to the bolt's axis by the hinge constraints (nut frame, z) [m].
+HINGE_ANCHORS = (-NUT_HALF_THICKNESS, NUT_HALF_THICKNESS)
+#: The hinge constraints are stiffer than the default (0.02 s) so a shove tilts the nut by < 3°.
+HINGE_SOLREF = (0.005, 1.0)
 
-#: Fingertip goals while authoring: finger → (angle about the nut's axis from +x [deg], tip-site height above the
-#: nut's centre [m]) beside the side flats (side_2, side_3, side_4), the tip sites at AUTHOR_RADIUS from the axis
-#: (flat 0.025 + tip capsule 0.011 - 0.002), the targets AUTHOR_PRESS further in. The middle tip sits lower so its
-#: distal link stays (nearly) clear of the nut's top edge.
-AUTHOR_TIPS = {"index": (118.0, -0.004), "middle": (180.0, -0.013), "ring": (242.0, -0.004)}
-AUTHOR_RADIUS = 0.034
-AUTHOR_PRESS = 0.0015
-AUTHOR_Q0 = (1.5, 0.0, 0.3, 0.3) * 3 + (0.0,) * 4
-AUTHOR_ROUNDS = 4
+
+@dataclass(frozen=True)
+class HexNutConfig(TaskConfig):
+    """hex_nut_fingers' reward, thresholds and ranges (paper values, or ours where it is silent)."""
+
+    #: +spin·(−θ̇_hinge)₊ [per rad/s] (paper: 8).
+    spin: float = 8.0
+    #: +contact per fingertip on the nut per action (paper: 1).
+    contact: float = 1.0
+    #: −grip·‖q_hand − q*‖² (paper: 0.1).
+    grip: float = 0.1
+    #: One-shot drop penalty (paper: −15); dropped (ours): no fingertip on the nut for ``drop_actions`` actions.
+    drop: float = -15.0
+    drop_actions: int = 20
+    #: −ceiling_penalty per metre of the palm above the ceiling (paper: 50); the ceiling (ours): the episode's
+    #: start height + ``ceiling_margin`` [m].
+    ceiling_penalty: float = 50.0
+    ceiling_margin: float = 0.02
+    #: Fingers variant: +ratchet·ΔR_best [per revolution] (paper: 200), +spin_bonus·min(R, 1) (paper: 5),
+    #: +advance per clockwise revolution of each touching fingertip about the axis (paper: 500).
+    ratchet: float = 200.0
+    spin_bonus: float = 5.0
+    advance: float = 500.0
+    #: Ours (the paper names the term only): +fresh_hold per action while ≥ 2 tips touch and the nut gained
+    #: clockwise rotation within the last ``fresh_actions`` actions.
+    fresh_hold: float = 0.5
+    fresh_actions: int = 20
+    #: Ours: success = R ≥ this [revolutions] (one flat of the hexagon).
+    success_revolutions: float = 1.0 / 6.0
+    #: Ours: control periods the grasp settles after the assembly is moved.
+    settle_actions: int = 10
 
 
 def load_grasp(path: Path = GRASP_FILE) -> dict:
     return base.load_grasp(path, {"arm_q": (7,), "arm_targets": (7,), "hand_q": (16,), "hand_targets": (16,)},
-                           "vibeact.envs.hex_nut")
+                           "hex_nut_fingers")
 
 
 def _yaw(quat: np.ndarray) -> float:
@@ -125,7 +137,7 @@ def _yaw(quat: np.ndarray) -> float:
 
 
 class HexNutFingersEnv(PalmActions, RigEnv):
-    """Spin the nut clockwise on the bolt with the fingertips."""
+    """Spin the hinged nut clockwise on the bolt with the fingertips."""
 
     objects = (
         ObjectPlacement("nut", (BOLT_XY[0], BOLT_XY[1], TABLE_TOP_Z + NUT_REST_Z, 1.0, 0.0, 0.0, 0.0)),
@@ -138,16 +150,25 @@ class HexNutFingersEnv(PalmActions, RigEnv):
     object_mass = {"bolt": BOLT_MASS}
     palm_step = PALM_STEP
     workspace_lo, workspace_hi = WORKSPACE_LO, WORKSPACE_HI
+    config_class = HexNutConfig
+    config: HexNutConfig
 
     def __init__(self, *args, grasp: dict | None = None, **kwargs) -> None:
         self.grasp = grasp or load_grasp()
         self.ik = PalmIK(iterations=IK_ITERATIONS)
         super().__init__(*args, **kwargs)
         self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, PALM_SITE)
+        self._grip = np.asarray(self.grasp["hand_targets"], dtype=np.float64)
+        self._eq = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_EQUALITY, f"nut_hinge_{k}") for k in range(2)]
+        self._collar = self.model.body("collar").id
+        self._eq0 = self.model.eq_data[self._eq].copy()
+        self._collar0 = self.model.body_pos[self._collar].copy()
+        self.assembly_offset = np.zeros(2)
         self._reset_book()
 
     def _edit_spec(self) -> None:
-        """Shaft as a capsule (analytic box-capsule contacts), the nut's collar as a world-fixed sphere (once)."""
+        """Shaft as a capsule (analytic box-capsule contacts), the nut's collar as a world-fixed sphere, and the
+        hinge: two connect constraints of the nut's axis to the bolt's (once)."""
         spec = self.mjspec
         shaft = spec.geom("bolt/shaft")
         half = float(shaft.size[1])
@@ -162,23 +183,40 @@ class HexNutFingersEnv(PalmActions, RigEnv):
         body.add_geom(name="collar", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[COLLAR_RADIUS, 0.0, 0.0],
                       contype=COLLAR_BIT, conaffinity=0, priority=1, friction=[COLLAR_FRICTION, 0.005, 0.0001],
                       solref=list(COLLAR_SOLREF), group=3, rgba=[0.5, 0.5, 0.55, 0.0])
+        for k, z in enumerate(HINGE_ANCHORS):
+            world = (BOLT_XY[0], BOLT_XY[1], TABLE_TOP_Z + NUT_REST_Z + z)
+            spec.add_equality(name=f"nut_hinge_{k}", type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                              name1="nut/nut", name2="world", data=[0.0, 0.0, z, *world] + [0.0] * 6,
+                              solref=list(HINGE_SOLREF))
 
     def _reset_book(self) -> None:
         self.rotation = 0.0  # accumulated clockwise rotation [rad]
+        self._best = 0.0  # best clockwise revolutions so far
         self._yaw_prev = 0.0
-        self._was_on = np.zeros(schema.NUM_FINGERS, dtype=bool)
-        self._off_for = np.zeros(schema.NUM_FINGERS, dtype=np.int64)
-        self._lift_rot = np.zeros(schema.NUM_FINGERS)
-        self._touched_before = np.zeros(schema.NUM_FINGERS, dtype=bool)
-        self._last_ratchet = 0.0
+        self._tip_angle = np.zeros(schema.NUM_FINGERS)  # per-finger clockwise angle about the axis [rad]
+        self._tip_best = np.zeros(schema.NUM_FINGERS)
+        self._tip_prev = np.zeros(schema.NUM_FINGERS)
+        self._off = 0
+        self._since_gain = 10**9
         self._dropped_latch = False
         self._drop_paid = False
+        self._ceiling = np.inf
 
     def nut_touches(self) -> np.ndarray:
         return self.tips_touching("nut")
 
     def nut_yaw(self) -> float:
         return _yaw(self.object_pose("nut")[3:])
+
+    def revolutions(self) -> float:
+        """Accumulated clockwise revolutions of the nut this episode."""
+        return self.rotation / (2.0 * np.pi)
+
+    def _tip_angles(self) -> np.ndarray:
+        """(4,) angle of each fingertip about the bolt's axis (world, counter-clockwise from +x) [rad]."""
+        axis = self.object_pose("bolt")[:2]
+        rel = self.tip_positions()[:, :2] - axis
+        return np.arctan2(rel[:, 1], rel[:, 0])
 
     # ── hooks ──
     def _pregrasp(self) -> None:
@@ -196,157 +234,84 @@ class HexNutFingersEnv(PalmActions, RigEnv):
         self.hold(targets, SETTLE_ACTIONS)
 
     def _randomize(self, rng: np.random.Generator) -> None:
-        if self.dr.pose_yaw > 0:
-            nut = self.object_pose("nut")
-            yaw = _yaw(nut[3:]) + rng.uniform(-1.0, 1.0) * self.dr.pose_yaw
-            nut[3:] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
-            self.set_object_pose("nut", nut)
-        mujoco.mj_forward(self.model, self.data)
-        self.hold(self.targets, SETTLE_RESET)
+        r = self.dr.object_xy
+        off = rng.uniform(-r, r, 2) if r > 0 else np.zeros(2)
+        self.assembly_offset = off
+        # the assembly: bolt, nut, the hinge's world anchors and the collar (the model may be the fresh compile)
+        m = self.model
+        m.eq_data[self._eq] = self._eq0
+        m.eq_data[self._eq, 3:5] += off
+        m.body_pos[self._collar] = self._collar0 + [*off, 0.0]
+        if not off.any():
+            return
+        for name in ("bolt", "nut"):
+            pose = self.object_pose(name)
+            pose[:2] += off
+            self.set_object_pose(name, pose)
+        # the arm follows (the authored grasp is relative to the nut): the palm moved by the same offset
+        palm = self.ik.reset(self.targets)
+        arm = self.targets.copy()
+        for _ in range(10):
+            arm[: schema.NUM_ARM_JOINTS] = self.ik.solve(palm + [*off, 0.0])
+        sag = self.q()[: schema.NUM_ARM_JOINTS] - self.targets[: schema.NUM_ARM_JOINTS]
+        self.data.qpos[self.scene.arm_qpos_adr] = arm[: schema.NUM_ARM_JOINTS] + sag
+        self.data.qvel[self.scene.arm_dof_adr] = 0.0
+        self.apply_targets(arm)
+        mujoco.mj_forward(m, self.data)
+        self.hold(self.targets, self.config.settle_actions)
 
     def _task_reset(self) -> None:
         self._palm_reset()
         self._reset_book()
         self._yaw_prev = self.nut_yaw()
-        self._was_on = self.nut_touches()
+        self._tip_prev = self._tip_angles()
+        self._ceiling = float(self._palm_start[2]) + self.config.ceiling_margin
 
     def _targets(self, action: np.ndarray) -> np.ndarray:
         return self._palm_targets(action, HAND_DELTA)
 
     def _reward(self, action: np.ndarray) -> tuple[float, dict[str, float]]:
-        terms = {"spin": 0.0, "ratchet": 0.0, "action": 0.0, "drop": 0.0}
+        cfg = self.config
         yaw = self.nut_yaw()
         dpsi = float(np.arctan2(np.sin(yaw - self._yaw_prev), np.cos(yaw - self._yaw_prev)))
         self._yaw_prev = yaw
+        cw = -dpsi  # clockwise seen from above = negative yaw
+        self.rotation += cw
+        on = self.nut_touches()
+        ang = self._tip_angles()
+        dtip = -np.arctan2(np.sin(ang - self._tip_prev), np.cos(ang - self._tip_prev))
+        self._tip_prev = ang
+        self._tip_angle[on] += dtip[on]  # only while touching: the finger carries the nut round
+        self._off = 0 if on.any() else self._off + 1
+        self._since_gain = 0 if cw > 1e-6 else self._since_gain + 1
+        terms = dict.fromkeys(("spin", "contact", "grip", "drop", "ceiling", "ratchet", "spin_bonus", "advance",
+                               "fresh_hold"), 0.0)
         if self._dropped():
             if not self._drop_paid:
-                terms["drop"] = DROP_PENALTY
-                self._drop_paid = True
+                terms["drop"], self._drop_paid = cfg.drop, True
             return float(sum(terms.values())), terms
-        self.rotation += -dpsi
-        terms["spin"] = SPIN_W * float(np.clip(-dpsi, -SPIN_CLIP, SPIN_CLIP))
-        on = self.nut_touches()
-        lifted = self._was_on & ~on
-        self._lift_rot[lifted] = self.rotation
-        self._off_for[~on] += 1
-        back = on & (self._off_for >= RATCHET_OFF)
-        for f in np.flatnonzero(back):
-            kept = self.rotation >= self._lift_rot[f] - RATCHET_TOL
-            gained = self.rotation >= self._last_ratchet + RATCHET_GAIN
-            if self._touched_before[f] and kept and gained:
-                terms["ratchet"] = RATCHET_BONUS
-                self._last_ratchet = self.rotation
-        self._off_for[on] = 0
-        self._touched_before |= on
-        self._was_on = on
-        terms["action"] = -ACTION_W * float(np.mean(np.square(action)))
+        terms["spin"] = cfg.spin * max(0.0, cw / schema.CONTROL_DT)
+        terms["contact"] = cfg.contact * float(on.sum())
+        dq = self.q()[schema.NUM_ARM_JOINTS:] - self._grip
+        terms["grip"] = -cfg.grip * float(dq @ dq)
+        terms["ceiling"] = -cfg.ceiling_penalty * max(0.0, float(self.data.site_xpos[self._palm_site][2])
+                                                      - self._ceiling)
+        rev = self.revolutions()
+        if rev > self._best:
+            terms["ratchet"] = cfg.ratchet * (rev - self._best)
+            self._best = rev
+        terms["spin_bonus"] = cfg.spin_bonus * min(max(rev, 0.0), 1.0)
+        gain = np.maximum(self._tip_angle / (2.0 * np.pi) - self._tip_best, 0.0)
+        terms["advance"] = cfg.advance * float(gain.sum())
+        self._tip_best += gain
+        if on.sum() >= 2 and self._since_gain < cfg.fresh_actions:
+            terms["fresh_hold"] = cfg.fresh_hold
         return float(sum(terms.values())), terms
 
     def _success(self) -> bool:
-        return not self._dropped() and self.rotation >= SUCCESS_ROTATION
+        return not self._dropped() and self.revolutions() >= self.config.success_revolutions
 
     def _dropped(self) -> bool:
         if not self._dropped_latch:
-            nut, bolt = self.object_pose("nut"), self.object_pose("bolt")
-            radial = float(np.linalg.norm(nut[:2] - bolt[:2]))
-            above = nut[2] - NUT_HALF_THICKNESS > bolt[2] + SHAFT_TOP_Z
-            self._dropped_latch = radial > DROP_RADIAL or bool(above)
+            self._dropped_latch = self._off >= self.config.drop_actions
         return self._dropped_latch
-
-
-def author_grasp(path: Path = GRASP_FILE) -> dict:
-    """Author the pre-grasp (PalmIK for the arm, fingertip IK onto the nut's side flats), write the JSON.
-
-    The fingertip goals are corrected in closed loop against the settled (sagging) rig with the nut's collisions
-    off, so the tips come to rest at :data:`AUTHOR_RADIUS` from the axis; the targets then aim
-    :data:`AUTHOR_PRESS` further in, so the snapped hand presses lightly on the flats.
-    """
-    placeholder = {"arm_q": [0.0] * 7, "arm_targets": [0.0] * 7, "hand_q": [0.0] * 16, "hand_targets": [0.0] * 16}
-    env = HexNutFingersEnv(randomize=False, grasp=placeholder)
-    m, d = env.model, env.data
-    q = env.scene.home_q.copy()
-    ik = PalmIK()
-    ik.reset(q)
-    for _ in range(20):
-        arm = ik.solve(np.asarray(PALM_START))
-    q[: schema.NUM_ARM_JOINTS] = arm
-    centre = np.asarray(env.objects[0].pose[:3])
-
-    def points(radius: float) -> dict[str, np.ndarray]:
-        return {f: centre + [radius * np.cos(np.deg2rad(a)), radius * np.sin(np.deg2rad(a)), z]
-                for f, (a, z) in AUTHOR_TIPS.items()}
-
-    want, pressed = points(AUTHOR_RADIUS), points(AUTHOR_RADIUS - AUTHOR_PRESS)
-    q0 = np.asarray(AUTHOR_Q0, dtype=np.float64)
-    nut = env.scene.objects["nut"].geom_ids
-    contype, conaffinity = m.geom_contype[nut].copy(), m.geom_conaffinity[nut].copy()
-    m.geom_contype[nut] = m.geom_conaffinity[nut] = 0
-    site = env._palm_site
-    corr = {f: np.zeros(3) for f in AUTHOR_TIPS}
-    for _ in range(AUTHOR_ROUNDS):
-        mujoco.mj_resetData(m, d)
-        d.qpos[env.scene.qpos_adr] = q
-        for p in env.objects:
-            env.set_object_pose(p.name, p.pose)
-        mujoco.mj_forward(m, d)
-        r, p = d.site_xmat[site].reshape(3, 3).copy(), d.site_xpos[site].copy()
-        hand = finger_ik(env, site, {f: r.T @ (want[f] + corr[f] - p) for f in AUTHOR_TIPS}, q0)
-        hand[FINGER_JOINTS["thumb"]] = q0[FINGER_JOINTS["thumb"]]
-        d.qpos[env.scene.qpos_adr] = q
-        d.qpos[env.scene.hand_qpos_adr] = hand
-        mujoco.mj_forward(m, d)
-        goal = q.copy()
-        goal[schema.NUM_ARM_JOINTS:] = hand
-        env.hold(goal, SETTLE_ACTIONS)
-        for f in AUTHOR_TIPS:
-            corr[f] += want[f] - d.site_xpos[env.scene.fingertip_sites[f]]
-    residual = max(float(np.linalg.norm(want[f] - d.site_xpos[env.scene.fingertip_sites[f]])) for f in AUTHOR_TIPS)
-    arm_q, hand_q = env.q()[: schema.NUM_ARM_JOINTS], env.q()[schema.NUM_ARM_JOINTS:]
-    hand_targets = finger_ik(env, site, {f: r.T @ (pressed[f] + corr[f] - p) for f in AUTHOR_TIPS}, hand_q.copy())
-    hand_targets[FINGER_JOINTS["thumb"]] = q0[FINGER_JOINTS["thumb"]]
-    m.geom_contype[nut], m.geom_conaffinity[nut] = contype, conaffinity
-    grasp = {"arm_q": arm_q.tolist(), "arm_targets": arm.tolist(), "hand_q": hand_q.tolist(),
-             "hand_targets": hand_targets.tolist()}
-    env2 = HexNutFingersEnv(grasp=grasp)
-    counts = []
-    for seed in range(10):
-        env2.reset(seed=seed)
-        counts.append(env2.nut_touches())
-    counts = np.asarray(counts)
-    out = {
-        "task": "hex_nut_fingers",
-        "made_by": "vibeact.envs.hex_nut.author_grasp (python -m vibeact.envs.hex_nut --author)",
-        "how": ("arm: PalmIK (mink) from the home pose to palm_start, orientation held; hand: damped least squares of "
-                "the index/middle/ring tip sites to points beside the nut's side flats (tip_goals: angle about the "
-                "nut axis [deg], height above the nut centre [m], at radius_m), corrected in closed loop against the "
-                "settled rig with the nut's collisions off; arm_q/hand_q are that settled state, arm_targets the IK "
-                "joints, hand_targets aim press_m further in; thumb open"),
-        "mujoco": mujoco.__version__,
-        "palm_start": list(PALM_START),
-        "tip_goals": {f: list(v) for f, v in AUTHOR_TIPS.items()},
-        "radius_m": AUTHOR_RADIUS,
-        "press_m": AUTHOR_PRESS,
-        "settle_residual_m": residual,
-        "arm_q": grasp["arm_q"],
-        "arm_targets": grasp["arm_targets"],
-        "hand_q": grasp["hand_q"],
-        "hand_targets": grasp["hand_targets"],
-        "fingertips_on_nut": [f for f, t in zip(schema.FINGERS, counts[0], strict=True) if t],
-        "fingertips_on_nut_over_seeds_0_9": dict(zip(schema.FINGERS, counts.sum(0).tolist(), strict=True)),
-    }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=2) + "\n")
-    return out
-
-
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--author", action="store_true", help=f"rewrite {GRASP_FILE}")
-    if ap.parse_args(argv).author:
-        print(json.dumps(author_grasp()["fingertips_on_nut"]))
-    else:
-        ap.print_help()
-
-
-if __name__ == "__main__":
-    main()

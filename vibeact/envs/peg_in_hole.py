@@ -1,62 +1,31 @@
-"""peg_in_hole: insert a square peg held in the hand into the hole fixture (19-D: palm xyz + 16 hand joints).
+"""peg_in_hole: insert a pre-grasped cylinder sideways into a hole (the paper's Peg in Hole; 19-D: palm xyz + hand).
 
-Scene: the ``peg`` (0.03 m square, 0.10 m long, free) and the ``peg_hole`` fixture (0.034 m square blind hole,
-0.04 m deep, its rim 0.05 m above the table). The fixture keeps its free joint but is pinned by mass: its
-geoms weigh :data:`HOLE_MASS` in all (20 kg instead of 0.6 kg), so the fingers (< 1 N m per joint) cannot slide
-or tip it, and a reset can still put it anywhere by setting its pose.
+Scene: the ``cylinder_peg`` (r 15 mm, 100 mm long, friction inflated to 1.0 as the paper's nominal is) held
+horizontally, its axis along world +y, pinched between the thumb and the index and middle fingertips; the hole
+fixture is a world-fixed (mocap) block with a blind square bore (:data:`HOLE_HALF_WIDTH`, :data:`HOLE_DEPTH`
+deep); each episode places it on the held peg's axis (near-horizontal), the bore's mouth :data:`MOUTH_GAP` ahead
+of the peg's tip.
 
-Pre-grasp (once per env instance; an authored grasp snap, ``assets/grasps/peg_in_hole.json``)
---------------------------------------------------------------------------------------------
-1. the arm is put at the authored joint configuration: PalmIK (mink) moved the palm site from the home pose
-   to :data:`PALM_START`, palm facing down (the home orientation, held), above the hole;
-2. the hand is put at the authored contact configuration and the peg at its authored pose in the palm-site
-   frame (the snap: poses are set, not reached), peg axis vertical, thumb on its -x face, index and middle
-   on its +x face; the hand's targets are the authored squeeze targets (the contact configuration closed a
-   few millimetres further into the peg), so the fingers close on it;
-3. settle for :data:`SETTLE_ACTIONS` control periods. The peg hangs with its bottom ~3 cm above the rim.
+Pre-grasp (Table S.4: authored grasp snap): the arm and hand are set to the authored joint configuration
+(``assets/grasps/peg_in_hole.json``, written by ``python -m vibeact.envs.authoring peg_in_hole``), the peg to its
+authored pose in the palm frame, the hand's targets to the authored squeeze; then ``snap_settle`` control
+periods with the peg's weight cancelled (gravity compensation during the snap window) and ``release_settle``
+without. Each episode restores that snapshot and repeats the gravity-compensated window with the episode's
+drawn mass and friction, so the fingers re-engage before the policy acts.
 
-:func:`author_grasp` (``python -m vibeact.envs.peg_in_hole --author``) made the JSON: fingertip goal points
-around the peg → hand joint targets by damped least squares on the fingertip sites, then the fingers close
-on the peg while it is held kinematically at its pose, then it is released and the hand settles; the
-settled hand configuration and the peg's pose in the palm frame are what the JSON stores.
+Action (19,) in [-1, 1]: ``a[:3]`` moves the commanded palm-site position (world, relative xyz delta, the palm's
+orientation locked, :class:`vibeact.envs.ik.PalmIK`), at most the slow-start cap per action: 3 mm ramping
+linearly to 5 mm over the first 1.2 s (80 actions); ``a[3:]`` are hand target deltas (``base.HAND_DELTA``).
 
-Action (19,) in [-1, 1]
------------------------
-``a[:3]``: palm-site xyz delta, :data:`PALM_STEP` per action at |a| = 1 (world frame), accumulated into a
-commanded palm position kept within :data:`WORKSPACE_LO`/:data:`WORKSPACE_HI` of the start and turned into
-the 7 arm joint targets by :meth:`vibeact.envs.ik.PalmIK.solve` (orientation held). ``a[3:]``: hand joint
-target deltas (``base.HAND_DELTA`` at |a| = 1). Slow-start ramp: both scales grow linearly from
-1/:data:`RAMP_STEPS` to 1 over the first :data:`RAMP_STEPS` actions of an episode, so the freshly snapped
-grasp (and the peg after its per-episode slide in the hand) settles before the policy can jerk it.
-
-Reward (ours: the paper's appendix was not available; every weight is a constant below)
----------------------------------------------------------------------------------------
-With the peg tip = centre of its bottom face, ``d_xy`` = horizontal distance tip ↔ hole axis, ``depth`` =
-how far the tip is below the rim (counted only while the tip is within the hole's footprint), clipped to
-[0, HOLE_DEPTH]:
-
-* ``approach`` = -APPROACH_W * min(d_xy, APPROACH_CLIP)
-* ``descend`` = -DESCEND_W * clip(tip height above the rim, 0, DESCEND_CLIP), only while d_xy < ALIGN_RADIUS
-  (lowering an aligned peg pays before it enters)
-* ``insert`` = INSERT_W * depth / HOLE_DEPTH
-* ``hold`` = HOLD_BONUS while ≥ HOLD_TIPS fingertips touch the peg
-* ``success`` = SUCCESS_BONUS while :meth:`_success`
-* ``drop`` = DROP_PENALTY once, on the action where the peg is first dropped; from then on (latched for the
-  episode) every other term is 0, so a peg let fall into the hole earns nothing.
-
-Success: ``depth >= SUCCESS_DEPTH`` with the peg's axis within SUCCESS_TILT of vertical, not dropped.
-Dropped (latched): the peg's centre is farther than DROP_DIST from its authored pose in the palm frame, or
-its axis is tilted beyond DROP_TILT.
-
-Randomisation (per episode, after the snapshot): the hole's xy by ±``dr.pose_xy`` (its yaw is not randomised:
-the action has no wrist rotation and the 2 mm clearance allows only ~7° of yaw misalignment), and the peg
-slides along its own axis in the grasp by ±PEG_SLIDE; then SETTLE_RESET control periods.
+Reward (:class:`PegInHoleConfig`): ``-distance · ‖tip − goal‖`` (goal: the bore's axis at 80 % of its depth) and
+``depth · d / D`` (insertion depth d past the mouth, within the bore's cross-section) until success; +500 once
+when the tip first passes 80 % of the depth; −200 once on a drop (the peg pulled more than ``drop_distance`` from
+its authored place in the hand or turned more than ``drop_tilt`` in it); after a drop every task term is zero.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
@@ -65,94 +34,126 @@ import numpy as np
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
-from vibeact.envs.base import HAND_DELTA, RigEnv
+from vibeact.envs.base import HAND_DELTA, Randomization, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
-from vibeact.envs.ik import FINGER_JOINTS, PALM_SITE, PalmActions, PalmIK, finger_ik
+from vibeact.envs.ik import PALM_SITE, PalmActions, PalmIK
 
 GRASP_FILE: Path = base.GRASPS_DIR / "peg_in_hole.json"
+PEG = "cylinder_peg"
 
-# ── geometry (assets/objects/peg.xml, peg_hole.xml) ──
+# ── geometry (assets/objects/cylinder_peg.xml; the fixture is built in _edit_spec) ──
+PEG_RADIUS = 0.015
 PEG_HALF_LENGTH = 0.05
-PEG_HALF_WIDTH = 0.015
+#: Half width of the square bore (2 mm clearance around the peg) and its depth [m].
 HOLE_HALF_WIDTH = 0.017
-HOLE_DEPTH = 0.04
-#: Rim height above the fixture's body origin (its bottom face).
-HOLE_RIM_Z = 0.05
-#: Nominal hole position on the table (x, y) [m].
-HOLE_XY = (0.50, 0.0)
-#: Total mass of the pinned fixture [kg] (spread over its geoms in proportion to their nominal masses).
-HOLE_MASS = 20.0
-
-# ── pre-grasp ──
-#: Palm-site position of the authored grasp (world) [m]: peg centred over the nominal hole, tip ~3 cm above the rim.
+HOLE_DEPTH = 0.03
+#: Gap between the peg's tip and the bore's mouth at the start of an episode, along the peg's axis [m].
+MOUTH_GAP = 0.03
+#: The fixture: a square tube around the bore on a stand (its frame: origin at the mouth's centre, +y into the
+#: bore), walls WALL thick (thin, so the fingers and palm holding the peg clear it), the stand reaching BLOCK_BOTTOM
+#: below the axis (down to the table) [m].
+WALL = 0.004
+BLOCK_HALF_X = HOLE_HALF_WIDTH + WALL
+BLOCK_TOP = HOLE_HALF_WIDTH + WALL
+BLOCK_BOTTOM = 0.16
+BACK_WALL = 0.01
+HOLE_BODY = "side_hole"
+#: Palm-site position of the authored grasp (world) [m].
 PALM_START = (0.424, -0.019, 0.972)
-SETTLE_ACTIONS = 30
-SETTLE_RESET = 10
-#: Per-episode slide of the peg along its axis in the grasp (uniform ±) [m].
-PEG_SLIDE = 0.004
 
 # ── action ──
-#: Palm displacement per action at |a| = 1 [m].
-PALM_STEP = 0.005
-#: Length of the slow-start ramp [actions].
-RAMP_STEPS = 20
-#: Commanded palm position bounds relative to the episode's start [m].
-WORKSPACE_LO = (-0.06, -0.06, -0.08)
-WORKSPACE_HI = (0.06, 0.06, 0.05)
+WORKSPACE_LO = (-0.06, -0.08, -0.06)
+WORKSPACE_HI = (0.06, 0.08, 0.06)
 
-# ── reward ──
-APPROACH_W = 20.0  # per metre
-APPROACH_CLIP = 0.1
-DESCEND_W = 10.0  # per metre
-DESCEND_CLIP = 0.05
-ALIGN_RADIUS = 0.005
-INSERT_W = 2.0
-HOLD_BONUS = 0.1
-HOLD_TIPS = 2
-SUCCESS_BONUS = 1.0
-DROP_PENALTY = -10.0
-SUCCESS_DEPTH = 0.02
-SUCCESS_TILT = np.deg2rad(10.0)
-DROP_DIST = 0.04
-DROP_TILT = np.deg2rad(45.0)
+
+def _peg_randomization() -> Randomization:
+    return Randomization(friction_scale=(0.8, 1.2))
+
+
+@dataclass(frozen=True)
+class PegInHoleConfig(TaskConfig):
+    """peg_in_hole's reward, thresholds and ranges (paper values, or ours where it is silent)."""
+
+    #: Table S.3: the friction band is narrowed to U(0.8, 1.2)·μ0 for peg-in-hole.
+    randomization: Randomization = field(default_factory=_peg_randomization)
+    #: Ours: dense progress -distance·‖tip − goal‖ [per m] ("negative distance to a goal pose", Sec. 3.4).
+    distance: float = 10.0
+    #: Ours: insertion-depth shaping +depth·d/D per action.
+    depth: float = 2.0
+    #: One-shot success bonus when the tip first passes ``success_fraction`` of the hole depth (paper: +500, 80 %).
+    success: float = 500.0
+    success_fraction: float = 0.8
+    #: One-shot drop penalty (paper: −200); dropped: the peg off its place in the hand by more than
+    #: ``drop_distance`` [m] or turned in it by more than ``drop_tilt`` [rad] (ours).
+    drop: float = -200.0
+    drop_distance: float = 0.04
+    drop_tilt: float = float(np.deg2rad(45.0))
+    #: Slow-start ramp of the wrist xyz delta cap (paper: 3 → 5 mm/step over ~1.2 s).
+    ramp_start: float = 0.003
+    ramp_end: float = 0.005
+    ramp_seconds: float = 1.2
+    #: Control periods of the snap window with the peg's gravity compensated, then without (ours: "a few").
+    snap_settle: int = 10
+    release_settle: int = 5
+    #: Ours, off by default (Table S.3 randomises no pose for peg-in-hole): hole xy offset [m] (uniform ±).
+    hole_xy: float = 0.0
 
 
 def load_grasp(path: Path = GRASP_FILE) -> dict:
     return base.load_grasp(path, {"arm_q": (7,), "hand_q": (16,), "hand_targets": (16,), "peg_in_palm": (7,)},
-                           "vibeact.envs.peg_in_hole")
+                           "peg_in_hole")
 
 
-def _quat_zaxis(quat: np.ndarray) -> np.ndarray:
-    w, x, y, z = quat / np.linalg.norm(quat)
-    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+def _mat(quat: np.ndarray) -> np.ndarray:
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(quat, dtype=np.float64) / np.linalg.norm(quat))
+    return m.reshape(3, 3)
 
 
 class PegInHoleEnv(PalmActions, RigEnv):
-    """Insert the held peg into the hole: palm xyz through mink IK + 16 hand joints."""
+    """Insert the held cylinder sideways into the bore: palm xyz through mink IK + 16 hand joints."""
 
-    objects = (
-        ObjectPlacement("peg", (HOLE_XY[0], HOLE_XY[1] + 0.25, TABLE_TOP_Z + PEG_HALF_LENGTH, 1.0, 0.0, 0.0, 0.0)),
-        ObjectPlacement("peg_hole", (HOLE_XY[0], HOLE_XY[1], TABLE_TOP_Z, 1.0, 0.0, 0.0, 0.0)),
-    )
-    task_origin = (HOLE_XY[0], HOLE_XY[1], TABLE_TOP_Z)
-    camera = CameraConfig(pos=(0.95, -0.35, 1.20), lookat=(0.50, 0.0, 0.86), fovy_deg=38.0,
-                          crop_min=(-0.15, -0.15, -0.01), crop_max=(0.15, 0.15, 0.30))
+    objects = (ObjectPlacement(PEG, (0.50, 0.25, TABLE_TOP_Z + PEG_RADIUS, 1.0, 0.0, 0.0, 0.0)),)
+    task_origin = (0.49, 0.06, TABLE_TOP_Z + 0.15)
+    camera = CameraConfig(pos=(0.95, -0.30, 1.20), lookat=(0.49, 0.06, 0.90), fovy_deg=38.0,
+                          crop_min=(-0.15, -0.15, -0.12), crop_max=(0.15, 0.15, 0.15))
     action_dim = 3 + schema.NUM_HAND_JOINTS
-    object_mass = {"peg_hole": HOLE_MASS}
-    palm_step = PALM_STEP
     workspace_lo, workspace_hi = WORKSPACE_LO, WORKSPACE_HI
+    config_class = PegInHoleConfig
+    config: PegInHoleConfig
 
     def __init__(self, *args, grasp: dict | None = None, **kwargs) -> None:
         self.grasp = grasp or load_grasp()
         self.ik = PalmIK()
         super().__init__(*args, **kwargs)
+        self.palm_step = self.config.ramp_start
         self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, PALM_SITE)
+        self._hole = int(self.model.body(HOLE_BODY).mocapid[0])
         self._peg_rel = np.asarray(self.grasp["peg_in_palm"], dtype=np.float64)
-        self._dropped_latch = False
-        self._drop_paid = False
-        self._hole_xy = np.asarray(HOLE_XY, dtype=np.float64)
+        self._book(dropped=False)
 
-    # ── helpers ──
+    def _book(self, dropped: bool) -> None:
+        self._dropped_latch = dropped
+        self._drop_paid = dropped
+        self._succeeded = False
+
+    # ── the fixture: a world-fixed block with a blind square bore, appended last (no ids move) ──
+    def _edit_spec(self) -> None:
+        w, d = HOLE_HALF_WIDTH, HOLE_DEPTH
+        body = self.mjspec.worldbody.add_body(name=HOLE_BODY, mocap=True, pos=(0.5, 0.1, TABLE_TOP_Z + 0.15))
+        boxes = {  # name: (centre, half size) in the fixture frame
+            "back": ((0.0, d + BACK_WALL / 2, (BLOCK_TOP - BLOCK_BOTTOM) / 2),
+                     (BLOCK_HALF_X, BACK_WALL / 2, (BLOCK_TOP + BLOCK_BOTTOM) / 2)),
+            "below": ((0.0, d / 2, -(BLOCK_BOTTOM + w) / 2), (BLOCK_HALF_X, d / 2, (BLOCK_BOTTOM - w) / 2)),
+            "above": ((0.0, d / 2, (BLOCK_TOP + w) / 2), (BLOCK_HALF_X, d / 2, (BLOCK_TOP - w) / 2)),
+            "left": ((-(BLOCK_HALF_X + w) / 2, d / 2, 0.0), ((BLOCK_HALF_X - w) / 2, d / 2, w)),
+            "right": (((BLOCK_HALF_X + w) / 2, d / 2, 0.0), ((BLOCK_HALF_X - w) / 2, d / 2, w)),
+        }
+        for name, (pos, size) in boxes.items():
+            body.add_geom(name=f"{HOLE_BODY}_{name}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
+                          rgba=(0.5, 0.5, 0.55, 1), friction=(0.5, 0.005, 0.0001))
+
+    # ── geometry ──
     def palm_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Palm-site world position (3,) and rotation (3, 3)."""
         return self.data.site_xpos[self._palm_site].copy(), self.data.site_xmat[self._palm_site].reshape(3, 3).copy()
@@ -165,40 +166,64 @@ class PegInHoleEnv(PalmActions, RigEnv):
         mujoco.mju_mulQuat(q, rq, rel[3:])
         return np.concatenate([p + r @ rel[:3], q])
 
+    def peg_axis(self) -> np.ndarray:
+        """Unit axis of the peg toward its tip (its local +z), world."""
+        return _mat(self.object_pose(PEG)[3:])[:, 2]
+
     def peg_tip(self) -> np.ndarray:
-        pose = self.object_pose("peg")
-        return pose[:3] - PEG_HALF_LENGTH * _quat_zaxis(pose[3:])
+        """Centre of the peg's leading end face (world)."""
+        return self.object_pose(PEG)[:3] + PEG_HALF_LENGTH * self.peg_axis()
 
-    def peg_tilt(self) -> float:
-        return float(np.arccos(np.clip(_quat_zaxis(self.object_pose("peg")[3:])[2], -1.0, 1.0)))
+    def hole_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """The bore's mouth centre (3,) and the fixture's rotation (3, 3): its +y points into the bore."""
+        return self.data.mocap_pos[self._hole].copy(), _mat(self.data.mocap_quat[self._hole])
 
-    def hole_pose(self) -> np.ndarray:
-        return self.object_pose("peg_hole")
+    def set_hole(self, mouth: np.ndarray, axis: np.ndarray) -> None:
+        """Put the bore's mouth centre at ``mouth`` (world), the bore along ``axis`` (world; its x stays level)."""
+        y = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+        x = np.cross(y, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.stack([x, y, np.cross(x, y)], axis=1).ravel())
+        self.data.mocap_pos[self._hole] = mouth
+        self.data.mocap_quat[self._hole] = quat
+        mujoco.mj_forward(self.model, self.data)
 
-    def insertion(self) -> tuple[float, float]:
-        """(horizontal distance of the peg tip to the hole axis, insertion depth below the rim in [0, HOLE_DEPTH])."""
-        tip, hole = self.peg_tip(), self.hole_pose()
-        dxy = tip[:2] - hole[:2]
-        rim = hole[2] + HOLE_RIM_Z
-        yaw = 2.0 * np.arctan2(hole[6], hole[3])
-        c, s = np.cos(yaw), np.sin(yaw)
-        local = np.array([c * dxy[0] + s * dxy[1], -s * dxy[0] + c * dxy[1]])
-        inside = bool(np.all(np.abs(local) < HOLE_HALF_WIDTH))
-        depth = float(np.clip(rim - tip[2], 0.0, HOLE_DEPTH)) if inside else 0.0
-        return float(np.linalg.norm(dxy)), depth
+    def goal(self) -> np.ndarray:
+        """Where the tip should go: on the bore's axis, ``success_fraction`` of the depth past the mouth."""
+        mouth, r = self.hole_frame()
+        return mouth + self.config.success_fraction * HOLE_DEPTH * r[:, 1]
+
+    def insertion_depth(self) -> float:
+        """How far the tip is past the mouth along the bore [m], 0 outside the bore's cross-section."""
+        mouth, r = self.hole_frame()
+        local = r.T @ (self.peg_tip() - mouth)
+        inside = abs(local[0]) < HOLE_HALF_WIDTH and abs(local[2]) < HOLE_HALF_WIDTH
+        return float(np.clip(local[1], 0.0, HOLE_DEPTH)) if inside else 0.0
 
     def peg_touches(self) -> np.ndarray:
         """(4,) bool: which fingertips touch the peg."""
-        return self.tips_touching("peg")
+        return self.tips_touching(PEG)
 
-    def _peg_offset(self) -> float:
-        """Distance of the peg's centre from its authored pose in the palm frame [m]."""
+    def peg_in_palm(self) -> tuple[float, float]:
+        """(distance [m], angle [rad]) of the peg from its authored place in the palm frame."""
         p, r = self.palm_pose()
-        return float(np.linalg.norm(r.T @ (self.object_pose("peg")[:3] - p) - self._peg_rel[:3]))
+        pose = self.object_pose(PEG)
+        dist = float(np.linalg.norm(r.T @ (pose[:3] - p) - self._peg_rel[:3]))
+        axis = r.T @ _mat(pose[3:])[:, 2]
+        authored = _mat(self._peg_rel[3:])[:, 2]
+        return dist, float(np.arccos(np.clip(axis @ authored, -1.0, 1.0)))
 
     # ── hooks ──
+    def _gravity_window(self, actions: int) -> None:
+        """Hold the targets for ``actions`` control periods with the peg's weight cancelled, then release."""
+        h = self.scene.objects[PEG]
+        self.data.xfrc_applied[h.body_id, 2] = -self.model.opt.gravity[2] * self.model.body_mass[h.body_id]
+        self.hold(self.targets, actions)
+        self.data.xfrc_applied[h.body_id] = 0.0
+
     def _pregrasp(self) -> None:
-        g = self.grasp
+        g, cfg = self.grasp, self.config
         q = self.scene.home_q.copy()
         q[: schema.NUM_ARM_JOINTS] = g["arm_q"]
         q[schema.NUM_ARM_JOINTS:] = g["hand_q"]
@@ -208,175 +233,55 @@ class PegInHoleEnv(PalmActions, RigEnv):
         targets[schema.NUM_ARM_JOINTS:] = g["hand_targets"]
         self.apply_targets(targets)
         mujoco.mj_forward(self.model, self.data)
-        self.set_object_pose("peg", self._peg_world(self._peg_rel))
+        self.set_object_pose(PEG, self._peg_world(self._peg_rel))
         mujoco.mj_forward(self.model, self.data)
-        self.hold(targets, SETTLE_ACTIONS)
-        # the fixture is turned to the held peg's yaw (the grasp's settled yaw is not reproducible to the ~7 deg
-        # that the 2 mm clearance allows, and the action cannot turn the wrist)
-        z, x = _quat_zaxis(self.object_pose("peg")[3:]), self._peg_xaxis()
-        yaw = float(np.arctan2(x[1] - z[1] * x[2] / max(z[2], 1e-6), x[0] - z[0] * x[2] / max(z[2], 1e-6)))
-        self.hole_yaw = float(np.arctan2(np.sin(4 * yaw), np.cos(4 * yaw)) / 4)  # the square repeats every 90 deg
-        hole = self.hole_pose()
-        hole[3:] = (np.cos(self.hole_yaw / 2), 0.0, 0.0, np.sin(self.hole_yaw / 2))
-        self.set_object_pose("peg_hole", hole)
-        mujoco.mj_forward(self.model, self.data)
-
-    def _peg_xaxis(self) -> np.ndarray:
-        mat = np.zeros(9)
-        mujoco.mju_quat2Mat(mat, self.object_pose("peg")[3:])
-        return mat.reshape(3, 3)[:, 0]
+        self._gravity_window(cfg.snap_settle)
+        self.hold(self.targets, cfg.release_settle)
 
     def _randomize(self, rng: np.random.Generator) -> None:
-        xy = self._hole_xy + rng.uniform(-1.0, 1.0, 2) * self.dr.pose_xy
-        hole = self.hole_pose()
-        hole[:2] = xy
-        self.set_object_pose("peg_hole", hole)
-        if PEG_SLIDE > 0 and self.dr.pose_xy > 0:
-            peg = self.object_pose("peg")
-            peg[:3] += rng.uniform(-PEG_SLIDE, PEG_SLIDE) * _quat_zaxis(peg[3:])
-            self.set_object_pose("peg", peg)
-        mujoco.mj_forward(self.model, self.data)
-        self.hold(self.targets, SETTLE_RESET)
+        cfg = self.config
+        # the snap window again with this episode's mass and friction (the snapshot is the snapped state)
+        self._gravity_window(cfg.snap_settle)
+        # the bore on the held peg's settled axis (the paper's pre-grasp tilts the peg: the axis is near-horizontal,
+        # not exactly), the mouth MOUTH_GAP ahead of the tip
+        axis = self.peg_axis()
+        mouth = self.peg_tip() + MOUTH_GAP * axis
+        if cfg.hole_xy > 0 and self.dr.object_xy > 0:
+            mouth[:2] += rng.uniform(-cfg.hole_xy, cfg.hole_xy, 2)
+        self.set_hole(mouth, axis)
 
     def _task_reset(self) -> None:
         self._palm_reset()
-        self._dropped_latch = False
-        self._drop_paid = False
+        self._book(dropped=False)
 
     def ramp(self) -> float:
-        """Action scale of the slow-start ramp for the action about to be applied."""
-        return min(1.0, (self.t + 1) / RAMP_STEPS)
+        """The wrist xyz delta cap [m] for the action about to be applied (the slow-start ramp)."""
+        cfg = self.config
+        frac = min(1.0, self.t * schema.CONTROL_DT / cfg.ramp_seconds)
+        return cfg.ramp_start + (cfg.ramp_end - cfg.ramp_start) * frac
 
     def _targets(self, action: np.ndarray) -> np.ndarray:
         return self._palm_targets(action, HAND_DELTA, self.ramp())
 
     def _reward(self, action: np.ndarray) -> tuple[float, dict[str, float]]:
-        dropped = self._dropped()
-        terms = {"approach": 0.0, "descend": 0.0, "insert": 0.0, "hold": 0.0, "success": 0.0, "drop": 0.0}
-        if dropped:
+        cfg = self.config
+        terms = {"distance": 0.0, "depth": 0.0, "success": 0.0, "drop": 0.0}
+        if self._dropped():
             if not self._drop_paid:
-                terms["drop"] = DROP_PENALTY
-                self._drop_paid = True
+                terms["drop"], self._drop_paid = cfg.drop, True
             return float(sum(terms.values())), terms
-        dxy, depth = self.insertion()
-        terms["approach"] = -APPROACH_W * min(dxy, APPROACH_CLIP)
-        if dxy < ALIGN_RADIUS:
-            above = self.peg_tip()[2] - (self.hole_pose()[2] + HOLE_RIM_Z)
-            terms["descend"] = -DESCEND_W * float(np.clip(above, 0.0, DESCEND_CLIP))
-        terms["insert"] = INSERT_W * depth / HOLE_DEPTH
-        if int(self.peg_touches().sum()) >= HOLD_TIPS:
-            terms["hold"] = HOLD_BONUS
-        if self._success():
-            terms["success"] = SUCCESS_BONUS
+        depth = self.insertion_depth()
+        terms["distance"] = -cfg.distance * float(np.linalg.norm(self.peg_tip() - self.goal()))
+        terms["depth"] = cfg.depth * depth / HOLE_DEPTH
+        if not self._succeeded and depth >= cfg.success_fraction * HOLE_DEPTH - 1e-12:
+            terms["success"], self._succeeded = cfg.success, True
         return float(sum(terms.values())), terms
 
     def _success(self) -> bool:
-        if self._dropped():
-            return False
-        return self.insertion()[1] >= SUCCESS_DEPTH and self.peg_tilt() <= SUCCESS_TILT
+        return self._succeeded and not self._dropped()
 
     def _dropped(self) -> bool:
         if not self._dropped_latch:
-            self._dropped_latch = self._peg_offset() > DROP_DIST or self.peg_tilt() > DROP_TILT
+            dist, angle = self.peg_in_palm()
+            self._dropped_latch = dist > self.config.drop_distance or angle > self.config.drop_tilt
         return self._dropped_latch
-
-
-# ── authoring ──
-#: Peg centre in the palm-site frame while authoring [m] (thumb on -x face, index/middle on +x face).
-AUTHOR_PEG = (0.07, 0.02, -0.08)
-#: Height of the fingertip goals in the palm-site frame, their spread in y, and how far inside the peg's face
-#: they aim (the squeeze) [m].
-AUTHOR_TIP_Z = -0.045
-AUTHOR_TIP_SPREAD = 0.014
-AUTHOR_SQUEEZE = 0.008
-TIP_RADIUS = 0.011
-
-
-def author_grasp(path: Path = GRASP_FILE) -> dict:
-    """Author the grasp (arm by PalmIK, fingers by fingertip IK + closing on a kinematically held peg), write JSON."""
-    ik = PalmIK()
-    placeholder = {"arm_q": [0.0] * 7, "hand_q": [0.0] * 16, "hand_targets": [0.0] * 16, "peg_in_palm": [0.0] * 7}
-    env = PegInHoleEnv(randomize=False, grasp=placeholder)
-    m, d = env.model, env.data
-    mujoco.mj_resetData(m, d)
-    q = env.scene.home_q.copy()
-    ik.reset(q)
-    for _ in range(20):
-        arm = ik.solve(np.asarray(PALM_START))
-    ik_err = float(np.linalg.norm(ik.palm_position() - np.asarray(PALM_START)))
-    q[: schema.NUM_ARM_JOINTS] = arm
-    d.qpos[env.scene.qpos_adr] = q
-    for p in env.objects:
-        env.set_object_pose(p.name, p.pose)
-    mujoco.mj_forward(m, d)
-    site = env._palm_site
-    px, py, pz = AUTHOR_PEG
-    reach = PEG_HALF_WIDTH + TIP_RADIUS - AUTHOR_SQUEEZE
-    goals = {"index": np.array([px + reach, py + AUTHOR_TIP_SPREAD, AUTHOR_TIP_Z]),
-             "middle": np.array([px + reach, py - AUTHOR_TIP_SPREAD, AUTHOR_TIP_Z]),
-             "thumb": np.array([px - reach, py, AUTHOR_TIP_Z])}
-    q0 = np.r_[[0.5, 0.0, 0.5, 0.5] * 3, [1.5, 0.3, 1.0, 0.0]]
-    hand_targets = finger_ik(env, site, goals, q0)
-    hand_targets[FINGER_JOINTS["ring"]] = 0.0  # the ring finger stays open
-    d.qpos[env.scene.qpos_adr] = q
-    mujoco.mj_forward(m, d)
-    peg_rel = np.r_[AUTHOR_PEG, 1.0, 0.0, 0.0, 0.0]
-    peg_pose = env._peg_world(peg_rel)
-    env.set_object_pose("peg", peg_pose)
-    env.apply_targets(q)
-    start = q.copy()
-    goal = q.copy()
-    goal[schema.NUM_ARM_JOINTS:] = hand_targets
-    close = 40
-    for k in range(1, close + 1):  # close on the peg while it is held at its pose
-        env.apply_targets(start + (goal - start) * min(1.0, k / (close - 10)))
-        for _ in range(schema.SIM_SUBSTEPS):
-            env.set_object_pose("peg", peg_pose)
-            mujoco.mj_step(m, d)
-    env.hold(goal, 60)  # released: the grasp settles
-    p, r = env.palm_pose()
-    peg = env.object_pose("peg")
-    rq = np.zeros(4)
-    mujoco.mju_mat2Quat(rq, r.ravel())
-    rq_inv, rel_q = np.zeros(4), np.zeros(4)
-    mujoco.mju_negQuat(rq_inv, rq)
-    mujoco.mju_mulQuat(rel_q, rq_inv, peg[3:])
-    rel = np.r_[r.T @ (peg[:3] - p), rel_q]
-    touching = env.peg_touches()
-    out = {
-        "task": "peg_in_hole",
-        "made_by": "vibeact.envs.peg_in_hole.author_grasp (python -m vibeact.envs.peg_in_hole --author)",
-        "how": ("arm: PalmIK (mink) from the home pose to palm_start, orientation held; hand: damped least squares of "
-                "the fingertip sites to fingertip_goals (palm-site frame, squeeze mm inside the peg's faces); the "
-                "fingers closed on the peg held kinematically at peg_authored, then it was released and the hand "
-                "settled 60 control periods; hand_q and peg_in_palm are the settled state"),
-        "mujoco": mujoco.__version__,
-        "palm_start": list(PALM_START),
-        "ik_error_m": ik_err,
-        "arm_q": env.q()[: schema.NUM_ARM_JOINTS].tolist(),
-        "hand_q": env.q()[schema.NUM_ARM_JOINTS:].tolist(),
-        "hand_targets": hand_targets.tolist(),
-        "peg_authored": peg_rel.tolist(),
-        "peg_in_palm": rel.tolist(),
-        "fingertip_goals": {f: g.tolist() for f, g in goals.items()},
-        "squeeze_m": AUTHOR_SQUEEZE,
-        "fingertips_on_peg": [f for f, t in zip(schema.FINGERS, touching, strict=True) if t],
-    }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=2) + "\n")
-    return out
-
-
-def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--author", action="store_true", help=f"rewrite {GRASP_FILE}")
-    args = ap.parse_args(argv)
-    if args.author:
-        out = author_grasp()
-        print(json.dumps({k: out[k] for k in ("fingertips_on_peg", "peg_in_palm", "ik_error_m")}, indent=2))
-    else:
-        ap.print_help()
-
-
-if __name__ == "__main__":
-    main()
