@@ -52,3 +52,4 @@ def test_render_mode_is_checked():
     with pytest.raises(ValueError, match="render_mode"):
         TableTouchEnv(render_mode="human")
     assert TableTouchEnv(episode_steps=2).render() is None
+

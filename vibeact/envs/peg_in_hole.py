@@ -46,7 +46,7 @@ PEG_RADIUS = 0.015
 PEG_HALF_LENGTH = 0.05
 #: Half width of the square bore (2 mm clearance around the peg) and its depth [m].
 HOLE_HALF_WIDTH = 0.017
-HOLE_DEPTH = 0.03
+HOLE_DEPTH = 0.025
 #: Gap between the peg's tip and the bore's mouth at the start of an episode, along the peg's axis [m].
 MOUTH_GAP = 0.03
 #: The fixture: a square tube around the bore on a stand (its frame: origin at the mouth's centre, +y into the
@@ -58,6 +58,9 @@ BLOCK_TOP = HOLE_HALF_WIDTH + WALL
 BLOCK_BOTTOM = 0.16
 BACK_WALL = 0.01
 HOLE_BODY = "side_hole"
+#: Friction of the fixture; its geoms have priority, so the peg–bore contacts use it and not the peg's inflated
+#: (grip) friction: a smooth bore (ours).
+BORE_FRICTION = 0.3
 #: Palm-site position of the authored grasp (world) [m].
 PALM_START = (0.424, -0.019, 0.972)
 
@@ -151,7 +154,7 @@ class PegInHoleEnv(PalmActions, RigEnv):
         }
         for name, (pos, size) in boxes.items():
             body.add_geom(name=f"{HOLE_BODY}_{name}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
-                          rgba=(0.5, 0.5, 0.55, 1), friction=(0.5, 0.005, 0.0001))
+                          rgba=(0.5, 0.5, 0.55, 1), friction=(BORE_FRICTION, 0.005, 0.0001), priority=1)
 
     # ── geometry ──
     def palm_pose(self) -> tuple[np.ndarray, np.ndarray]:

@@ -1,6 +1,11 @@
-"""Authoring of the climbs' pre-grasps (``assets/grasps/{cracker,peg}_climb.json``): mink IK for the arm
-configurations of phases 2-4 (re-aimed by the measured palm error so the arm's sag is cancelled), then a slow
-close from open that records where each finger first touches the object (phase 5 starts from there)."""
+"""Authoring of the climbs' scripted pre-grasp (``assets/grasps/{cracker,peg}_climb.json``).
+
+The arm waypoints of phases 2-3 come from mink (home → standoff at the safe height with the home orientation,
+then turning to the side orientation while descending to the standoff behind the grasp pose); the hand poses
+from damped least squares of the fingertip sites onto the object's surface at the grasp pose: ``hand_touch``
+(tips on the surface), ``hand_press`` (:data:`PRESS` inside it: the force-thresholded close moves toward it) and
+``hand_preclose`` (:data:`PRECLOSE` of the way from open to the touch pose).
+"""
 
 from __future__ import annotations
 
@@ -11,119 +16,103 @@ import numpy as np
 
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z
-from vibeact.envs.base import RigEnv
-from vibeact.envs.climb import (
-    APPROACH_BACK,
-    APPROACH_UP,
-    APPROACH_WAYPOINTS,
-    CLOSE_DIR,
-    CLOSE_DS,
-    ENVS,
-    GRASP_DIR,
-    IK_CORRECTIONS,
-    OBJECT_X,
-    PALM_REACH,
-    PALM_ROT,
-    ClimbEnv,
-    ClimbObject,
-    grasp_path,
-)
-from vibeact.envs.ik import MinkArm
+from vibeact.envs.climb import ENVS, SAFE_Z, SIDE_ROT, STANDOFF, WAYPOINTS, ClimbEnv, grasp_path
+from vibeact.envs.ik import PALM_SITE, MinkArm, finger_ik
+
+TIP_RADIUS = 0.011
+PRESS = 0.008
+PRECLOSE = 0.5
+#: Finger → (angle about the can's axis from the palm side [deg], height above the palm site [m] or None: the
+#: finger's own height) on the cylinder; the box's are points on its ±y faces (x from its palm-side face, z).
+CAN_TIPS = {"index": (60.0, None), "middle": (60.0, None), "ring": (60.0, None), "thumb": (-70.0, 0.0)}
+BOX_TIPS = {"index": (+1, 0.03, None), "middle": (+1, 0.03, None), "ring": (+1, 0.03, None), "thumb": (-1, 0.03, 0.0)}
+Q0 = np.r_[[0.8, 0.0, 0.8, 0.8] * 3, [1.5, 0.3, 1.0, 0.5]]
 
 
-def _palm_targets(obj: ClimbObject) -> dict[str, np.ndarray]:
-    x = OBJECT_X - PALM_REACH
-    z = TABLE_TOP_Z + obj.palm_height
-    y = obj.palm_y
-    return {"approach": np.array([x - APPROACH_BACK, y, z + APPROACH_UP]),
-            "descend": np.array([x - APPROACH_BACK, y, z]), "move_in": np.array([x, y, z])}
-
-
-def _ik(palm: dict[str, np.ndarray], n_path: int = APPROACH_WAYPOINTS) -> dict[str, np.ndarray]:
-    """Arm configurations: a joint-space path home → approach (``n_path`` waypoints), then descend and move in."""
-    ik = MinkArm("hand/palm", "body")
-    ik.start()
-    q_home = ik.config.q[ik.scene.arm_qpos_adr].copy()
-    # warm-started from the previous waypoint: a continuous path, the home branch (wrist above the palm)
-    q_app = ik.solve(palm["approach"], PALM_ROT, 600)
-    path = [q_home + (q_app - q_home) * k / n_path for k in range(1, n_path + 1)]
-    out = {"approach": np.stack(path)}
-    for key in ("descend", "move_in"):
-        out[key] = ik.solve(palm[key], PALM_ROT, 300)
+def _goals(env: ClimbEnv, inset: float) -> dict[str, np.ndarray]:
+    """Fingertip-site goals in the palm-site frame, ``inset`` [m] inside the object's surface."""
+    d, site = env.data, env._palm_site
+    r, p = d.site_xmat[site].reshape(3, 3).copy(), d.site_xpos[site].copy()
+    c = env.object_pose()[:3]
+    out = {}
+    for f in schema.FINGERS:
+        own_z = float(d.site_xpos[env.scene.fingertip_sites[f]][2])
+        if env.obj.name == "climb_can":
+            ang, dz = CAN_TIPS[f]
+            a = np.deg2rad(ang)
+            rr = env.obj.half[0] + TIP_RADIUS - inset
+            w = np.array([c[0] - rr * np.cos(a), c[1] + rr * np.sin(a), own_z if dz is None else p[2] + dz])
+        else:
+            side, x, dz = BOX_TIPS[f]
+            hx, hy, _ = env.obj.half
+            w = np.array([c[0] - hx + x, c[1] + side * (hy + TIP_RADIUS - inset), own_z if dz is None else p[2] + dz])
+        out[f] = r.T @ (w - p)
     return out
 
 
-def author(task: str, write: bool = True) -> dict:
-    """Author the pre-grasp of ``task``: IK for phases 2–4, close-until-touch from ``s = 0`` for phase 5."""
+def author(task: str) -> dict:
     cls = ENVS[task]
-    obj = cls.obj
-    palm = _palm_targets(obj)
-    aim = {k: v.copy() for k, v in palm.items()}
-    env = cls.__new__(cls)
-    # a throw-away grasp so the env can be built, then the phases are run by hand
-    env._grasp = {"touch_s": np.zeros(len(obj.fingers))}
-    RigEnv.__init__(env, tactile="none", randomize=False, episode_steps=1)
-    ClimbEnv._post_init(env)
-    palm_body = env.model.body(env.scene.rig.hand_prefix + env.scene.rig.hand_root_body).id
-    for _ in range(IK_CORRECTIONS + 1):  # the arm servos sag under gravity: aim the IK off by the measured error
-        arm = _ik(aim)
-        env._grasp.update(arm)
-        mujoco.mj_resetData(env.model, env.data)
-        env.data.qpos[env.scene.qpos_adr] = env.scene.home_q
-        env.set_object_pose(obj.name, obj.pose())
-        env.apply_targets(env.scene.home_q)
-        mujoco.mj_forward(env.model, env.data)
-        env._arm_phases()
-        err = env.data.xpos[palm_body] - palm["move_in"]
-        aim["move_in"] = aim["move_in"] - err
-        aim["descend"] = aim["descend"] - err
-    palm_error = float(np.linalg.norm(err))
-    # slow first close from open: where each finger first touches
-    s = np.zeros(len(obj.fingers))
-    touch = np.full(len(obj.fingers), np.nan)
-    t = env.targets.copy()
-    for _ in range(200):
-        on = env.object_contacts()
-        for i, f in enumerate(obj.fingers):
-            if np.isnan(touch[i]):
-                if on[f]:
-                    touch[i] = s[i]
-                else:
-                    s[i] += 0.25 * CLOSE_DS
-            base = schema.NUM_ARM_JOINTS + 4 * f
-            t[base: base + 4] = env.finger_config(f, s[i])
-        if not np.isnan(touch).any():
-            break
-        env.hold(t, 1)
-    if np.isnan(touch).any():
-        raise RuntimeError(f"{task}: fingers {[schema.FINGERS[f] for f in obj.fingers]} touch at {touch}: some "
-                           "never touched the object")
+    placeholder = {"standoff": np.zeros((WAYPOINTS, 7)), "descend": np.zeros((WAYPOINTS, 7)),
+                   "hand_preclose": np.zeros(16), "hand_touch": np.zeros(16), "hand_press": np.zeros(16)}
+    env = cls(tactile="none", randomize=False, grasp=placeholder)
+    m, d = env.model, env.data
+    obj = np.asarray(env.objects[0].pose[:3])
+    grasp = obj + np.asarray(env.obj.palm_offset)
+    pre = grasp - [STANDOFF, 0.0, 0.0]
+    standoff = np.array([pre[0], pre[1], TABLE_TOP_Z + SAFE_Z])
+    ik = MinkArm(PALM_SITE, "site")
+    home = ik.start()
+    p0, rot0 = home.translation(), home.rotation().as_matrix()
+    path1 = np.stack([ik.solve(p0 + (standoff - p0) * k / WAYPOINTS, rot0, 60) for k in range(1, WAYPOINTS + 1)])
+    q0, q1 = np.zeros(4), np.zeros(4)
+    mujoco.mju_mat2Quat(q0, rot0.ravel())
+    mujoco.mju_mat2Quat(q1, SIDE_ROT.ravel())
+    if q0 @ q1 < 0:
+        q1 = -q1
+    path2 = []
+    for k in range(1, WAYPOINTS + 1):
+        s = k / WAYPOINTS
+        q = (1 - s) * q0 + s * q1
+        mat = np.zeros(9)
+        mujoco.mju_quat2Mat(mat, q / np.linalg.norm(q))
+        path2.append(ik.solve(standoff + (pre - standoff) * s, mat.reshape(3, 3), 60))
+    arm = ik.solve(grasp, SIDE_ROT, 300)
+    pos_err, rot_err = ik.error()
+    q = env.scene.home_q.copy()
+    q[: schema.NUM_ARM_JOINTS] = arm
+    d.qpos[env.scene.qpos_adr] = q
+    for p in env.objects:
+        env.set_object_pose(p.name, p.pose)
+    mujoco.mj_forward(m, d)
+    site = env._palm_site
+    touch = finger_ik(env, site, _goals(env, 0.0), Q0.copy())
+    press = finger_ik(env, site, _goals(env, PRESS), touch.copy())
     record = {
         "task": task,
-        "made_by": "python -m vibeact.envs.authoring <task>: mink IK (palm body orientation PALM_ROT: fingers "
-                   "down, palm facing +x; posture task toward home; targets re-aimed IK_CORRECTIONS times by the "
-                   "measured palm error) for the palm positions of phases 2-4; touch_s: closing value (CLOSE_DIR "
-                   "scale) at which each finger first touched the object in a slow close from open",
-        "object": obj.name,
-        "object_pose": list(obj.pose()),
-        "palm_positions": {k: v.tolist() for k, v in palm.items()},
-        "approach": arm["approach"].round(6).tolist(),
-        "descend": arm["descend"].tolist(),
-        "move_in": arm["move_in"].tolist(),
-        "ik_aim": {k: v.tolist() for k, v in aim.items()},
-        "palm_error_m": round(palm_error, 5),
-        "fingers": [schema.FINGERS[f] for f in obj.fingers],
-        "touch_s": touch.round(4).tolist(),
-        "close_dir": {"mcp_pip_dip": CLOSE_DIR.tolist(), "rot": list(obj.rot)},
-        "arm_joints": list(schema.ARM_JOINTS),
+        "made_by": f"python -m vibeact.envs.authoring {task}",
+        "how": ("standoff: mink waypoints home → the standoff at the safe height (home orientation); descend: "
+                "waypoints turning to SIDE_ROT (nlerp) while descending to the standoff behind the grasp; hand_touch: "
+                "fingertip sites on the object's surface at the grasp pose (damped least squares), hand_press: "
+                f"{PRESS * 1e3:.0f} mm inside it, hand_preclose: {PRECLOSE} of the way from open to hand_touch"),
+        "grasp_palm_position": grasp.tolist(),
+        "ik_error": {"position_m": pos_err, "orientation_rad": rot_err},
+        "standoff": path1.round(6).tolist(),
+        "descend": np.stack(path2).round(6).tolist(),
+        "grasp_arm": arm.tolist(),
+        "hand_preclose": (PRECLOSE * touch).tolist(),
+        "hand_touch": touch.tolist(),
+        "hand_press": press.tolist(),
     }
-    if write:
-        GRASP_DIR.mkdir(parents=True, exist_ok=True)
-        grasp_path(task).write_text(json.dumps(record, indent=1) + "\n")
+    grasp_path(task).write_text(json.dumps(record, indent=1) + "\n")
     return record
 
 
 def main(task: str) -> dict:
     rec = author(task)
-    return {"task": task, "wrote": str(grasp_path(task)), "touch_s": rec["touch_s"],
-            "palm_error_m": rec["palm_error_m"]}
+    env = ENVS[task](tactile="none")
+    held = []
+    for seed in range(3):
+        env.reset(seed=seed)
+        held.append({"tips": env.object_contacts().astype(int).tolist(),
+                     "object_above_table_m": round(env.object_z() - env.obj.half[2] - TABLE_TOP_Z, 4)})
+    return {"task": task, "wrote": str(grasp_path(task)), "ik_error": rec["ik_error"], "resets": held}
