@@ -8,8 +8,9 @@ Importing this package registers them::
     env = gym.make("vibeact/CubeRotation-v0", tactile="full")
 
 Keyword arguments go to :class:`vibeact.envs.base.RigEnv` (``tactile``, ``randomize``, ``episode_steps``,
-``n_points``, ``randomization``). Episodes are fixed-length (400 actions) and end by truncation; the env
-does its own truncation, so no ``max_episode_steps`` is registered.
+``n_points``, ``randomization``, ``render_mode="rgb_array"``, ``config``: the task's config dataclass, from
+``<Env>.default_config()``; ``docs/tasks.md`` lists every value against the paper). Episodes are fixed-length
+(400 actions) and end by truncation; the env does its own truncation, so no ``max_episode_steps`` is registered.
 """
 
 from __future__ import annotations

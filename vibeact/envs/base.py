@@ -25,16 +25,19 @@ Domain randomisation (per episode, :class:`Randomization`)
 ----------------------------------------------------------
 Object friction (every geom of the task's objects), object mass (baked into a model recompiled from the
 MjSpec each episode, so every derived quantity follows), the task's pose randomisation (:meth:`RigEnv._randomize`),
-hand servo noise (Gaussian on every hand target, every action), and the camera's extrinsics jitter, depth
-noise, pixel dropout and lateral jitter. The paper's Table S.2 was not available to us; the ranges are ours
-and live in one place (:data:`DEFAULT_RANDOMIZATION`).
+hand servo noise (Gaussian on every hand ctrl setpoint, every action, clipped to the joint limits), and the
+camera's extrinsics jitter, depth noise, pixel dropout and lateral jitter: the paper's Table S.3, in one place
+(:class:`Randomization`, a field of every task's :class:`TaskConfig`).
+
+Reward: the task's terms plus the shared ``-5e-4·‖a_t‖²`` and ``-5e-3·‖a_t − a_{t−1}‖²`` (``info["reward_terms"]``).
+Rendering: ``render_mode="rgb_array"`` (offscreen MuJoCo; ``MUJOCO_GL=egl`` on a headless machine).
 
 Tasks
 -----
 A task subclass sets its objects, its task origin, camera and action size (and ``object_mass`` for pinned
-fixtures), may edit the scene once (:meth:`_edit_spec`), and implements :meth:`_pregrasp` (the scripted
-pre-grasp, run once per env instance: later resets restore its snapshot),
-:meth:`_targets` (action → 23 joint targets), :meth:`_reward`, :meth:`_success` and :meth:`_dropped`.
+fixtures) and ``config_class`` (its config dataclass), may edit the scene once (:meth:`_edit_spec`), and
+implements :meth:`_pregrasp` (the scripted pre-grasp, run once per env instance: later resets restore its
+snapshot), :meth:`_targets` (action → 23 joint targets), :meth:`_reward`, :meth:`_success` and :meth:`_dropped`.
 """
 
 from __future__ import annotations
