@@ -270,6 +270,14 @@ class RigEnv(gym.Env):
         for _ in range(actions * schema.SIM_SUBSTEPS):
             mujoco.mj_step(self.model, self.data)
 
+    def hold_weightless(self, name: str, actions: int) -> None:
+        """Hold the targets for ``actions`` control periods with object ``name``'s weight cancelled (the gravity
+        compensation of the paper's grasp-snap window), then give it its weight back."""
+        body = self.scene.objects[name].body_id
+        self.data.xfrc_applied[body, 2] = -self.model.opt.gravity[2] * self.model.body_mass[body]
+        self.hold(self.targets, actions)
+        self.data.xfrc_applied[body] = 0.0
+
     def move(self, targets: np.ndarray, actions: int, settle: int = 0) -> None:
         """Ramp the targets linearly from the current ones to ``targets`` over ``actions`` control periods."""
         start = self.targets.copy()

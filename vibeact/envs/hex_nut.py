@@ -231,7 +231,7 @@ class HexNutFingersEnv(PalmActions, RigEnv):
         targets[schema.NUM_ARM_JOINTS:] = g["hand_targets"]
         self.apply_targets(targets)
         mujoco.mj_forward(self.model, self.data)
-        self.hold(targets, SETTLE_ACTIONS)
+        self.hold_weightless("nut", SETTLE_ACTIONS)  # the snap window: the nut's weight compensated
 
     def _randomize(self, rng: np.random.Generator) -> None:
         r = self.dr.object_xy

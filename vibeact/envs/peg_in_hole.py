@@ -218,13 +218,6 @@ class PegInHoleEnv(PalmActions, RigEnv):
         return dist, float(np.arccos(np.clip(axis @ authored, -1.0, 1.0)))
 
     # ── hooks ──
-    def _gravity_window(self, actions: int) -> None:
-        """Hold the targets for ``actions`` control periods with the peg's weight cancelled, then release."""
-        h = self.scene.objects[PEG]
-        self.data.xfrc_applied[h.body_id, 2] = -self.model.opt.gravity[2] * self.model.body_mass[h.body_id]
-        self.hold(self.targets, actions)
-        self.data.xfrc_applied[h.body_id] = 0.0
-
     def _pregrasp(self) -> None:
         g, cfg = self.grasp, self.config
         q = self.scene.home_q.copy()
@@ -238,13 +231,13 @@ class PegInHoleEnv(PalmActions, RigEnv):
         mujoco.mj_forward(self.model, self.data)
         self.set_object_pose(PEG, self._peg_world(self._peg_rel))
         mujoco.mj_forward(self.model, self.data)
-        self._gravity_window(cfg.snap_settle)
+        self.hold_weightless(PEG, cfg.snap_settle)
         self.hold(self.targets, cfg.release_settle)
 
     def _randomize(self, rng: np.random.Generator) -> None:
         cfg = self.config
         # the snap window again with this episode's mass and friction (the snapshot is the snapped state)
-        self._gravity_window(cfg.snap_settle)
+        self.hold_weightless(PEG, cfg.snap_settle)
         # the bore on the held peg's settled axis (the paper's pre-grasp tilts the peg: the axis is near-horizontal,
         # not exactly), the mouth MOUTH_GAP ahead of the tip
         axis = self.peg_axis()
