@@ -90,8 +90,8 @@ def test_arm_is_frozen(env):
 
 
 def test_holding_beats_letting_go(env):
-    # (a random policy is not a useful floor here: the one-sided per-finger advance pays finger jitter along the
-    # object, so random and holding returns are close — docs/tasks.md)
+    # (holding still is not above random here: the one-sided per-finger advance pays finger jitter along the
+    # object — docs/tasks.md; the scripted walk below is)
     def run(action: np.ndarray) -> tuple[float, bool]:
         env.reset(seed=4)
         total = sum(env.step(action)[1] for _ in range(80))
@@ -102,3 +102,33 @@ def test_holding_beats_letting_go(env):
     release[schema.NUM_ARM_JOINTS:] = -1.0  # open every finger
     let_go, let_go_dropped = run(release)
     assert not hold_dropped and let_go_dropped and hold > let_go
+
+
+def _gait() -> list[np.ndarray]:
+    """A scripted finger walk: index/middle/ring turn together (ab/adduction: up along the held object, carrying
+    it), then one at a time open, turn back and close again."""
+    seq = []
+    for _ in range(10):
+        a = np.zeros(schema.NUM_JOINTS)
+        a[[schema.NUM_ARM_JOINTS + 4 * f + 1 for f in range(3)]] = -0.5
+        seq.append(a)
+    for f in range(3):
+        b = schema.NUM_ARM_JOINTS + 4 * f
+        for idx, val, n in (((b, b + 2), -0.6, 3), ((b + 1,), 0.5, 10), ((b, b + 2), 0.6, 4)):
+            for _ in range(n):
+                a = np.zeros(schema.NUM_JOINTS)
+                a[list(idx)] = val
+                seq.append(a)
+    return seq
+
+
+def test_scripted_finger_walk_beats_random(env):
+    def run(next_action) -> float:
+        env.reset(seed=4)
+        return sum(env.step(next_action(t))[1] for t in range(150))
+
+    gait = _gait()
+    rng = np.random.default_rng(0)
+    walked = run(lambda t: gait[t % len(gait)])
+    assert not env._dropped()
+    assert walked > run(lambda t: rng.uniform(-1, 1, env.action_dim))
