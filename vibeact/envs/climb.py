@@ -266,7 +266,8 @@ class ClimbEnv(RigEnv):
             return
         p, r = self.palm_pose()
         rot = r @ _mat(_axis_angle([0, 0, 1], yaw))  # about the palm site's own z
-        self._move_arm(self._ik_path(p + [*dxy, dz], rot, cfg.wrist_periods, iters=8), 1)
+        # a waypoint every 3 periods (move() ramps linearly between them): a third of the IK solves
+        self._move_arm(self._ik_path(p + [*dxy, dz], rot, max(1, cfg.wrist_periods // 3), iters=8), 3)
         self.hold(self.targets, cfg.wrist_settle)
 
     def _task_reset(self) -> None:
