@@ -72,6 +72,16 @@ def test_legacy_threshold_and_clip():
     assert schema.TACTILE_NAMES[1] == "index.slip_magnitude"
 
 
+def test_legacy_slip_presence_needs_contact():
+    """b = 1[c and v > v_slip] (the paper's formula); m = clip(v, 0, m_max) has no contact factor."""
+    speed = np.array([[0.01, 0.01, 0.004, 0.06]])
+    contact = np.array([[False, True, True, False]])
+    for z in (tactile.legacy_vector(contact, speed, schema.CONTROL_HZ)[0],
+              tactile.TactileStream("legacy").step(contact[0], speed[0])):
+        assert z[0::3].tolist() == [0.0, 1.0, 0.0, 0.0]
+        assert z[1::3].tolist() == [0.01, 0.01, 0.004, 0.05]
+
+
 def test_aggregation_takes_max_speed_and_sums_force():
     contact, force, speed = tactile.aggregate_contacts(
         np.array([0, 0, 3]), np.array([1.0, 2.5, 0.5]), np.array([0.002, 0.03, 0.01]))
@@ -97,6 +107,7 @@ def test_ema_decay_is_the_same_per_second_at_both_rates():
 
 
 def test_smoother_rejects_outliers_and_spikes():
+    """Qualitative: each stage on a constant background (the exact values: test_tactile_reference.py)."""
     v = np.full((90, 4), 0.01)
     v[20, 0] = 0.5  # beyond the cap: invalid, filled with the recent median
     v[30, 1] = 0.04  # a valid single-step spike: the 5-step median removes it

@@ -7,13 +7,20 @@ fires an onset, if any contact is there; the slip speed is the largest one).
 
 Outputs, 12-D, finger-major (schema.TACTILE_NAMES)::
 
-    legacy          [b, m, e]: b = slip presence (speed > 5 mm/s), m = clip(speed, 0, m_max) [m/s],
-                    e = onset pulse: 1 for 3 control steps after contact begins; it can fire again only
-                    after 2 consecutive steps without contact
-    dense           [EMA_0.4(m), EMA_0.05(m), EMA_0.2(contact)] in the b, m, e slots
+    legacy          [b, m, e]: b = slip presence (in contact and speed > 5 mm/s), m = clip(speed, 0, m_max)
+                    [m/s], e = onset pulse: 1 for 3 control steps after contact begins; it can fire again
+                    only after 2 consecutive steps without contact
+    dense           [EMA_0.4(v), EMA_0.05(v), EMA_0.2(contact)] in the b, m, e slots, v the slip speed as
+                    it is (the paper's formulas: no clip)
     dense+smoother  dense, with the speed first passed through the 4-stage causal smoother: hard cap
                     0.05 m/s (larger values are invalid) → fill invalid steps with the median of the last
                     5 valid values → causal 5-step median → one-pole IIR α 0.15
+
+Where the paper is silent (docs/testing.md lists these choices): every EMA and the IIR start at their first
+input (no start-up transient); before the first step the finger was out of contact for ever, so an episode
+that starts in contact fires an onset at its first step; medians over fewer values than the window (the
+first steps) take what there is, the mean of the middle two for an even count; a fill before any valid value
+is 0; negative and non-finite speeds are invalid like capped ones.
 
 Every form exists twice, as a batch function over an episode and as :class:`TactileStream` stepped once
 per control step; the two give identical numbers (they share the per-step arithmetic).
@@ -215,15 +222,14 @@ class TactileStream:
             c = bool(contact[i])
             v = float(slip_speed[i])
             if self.variant == "legacy":
-                out[3 * i] = 1.0 if v > p.slip_threshold else 0.0
+                out[3 * i] = 1.0 if c and v > p.slip_threshold else 0.0
                 out[3 * i + 1] = min(max(v, 0.0), p.m_max)
                 out[3 * i + 2] = self._onset[i].step(c)
             else:
                 if self.variant == "dense+smoother":
                     v = self._smooth[i].step(v)
-                m = min(max(v, 0.0), p.m_max)
-                out[3 * i] = self._fast[i].step(m)
-                out[3 * i + 1] = self._slow[i].step(m)
+                out[3 * i] = self._fast[i].step(v)
+                out[3 * i + 1] = self._slow[i].step(v)
                 out[3 * i + 2] = self._contact[i].step(1.0 if c else 0.0)
         return out
 
@@ -252,11 +258,12 @@ def onset_pulses(contact, rate_hz: float, params: TactileParams = DEFAULT_PARAMS
 def legacy_vector(contact, slip_speed, rate_hz: float, params: TactileParams = DEFAULT_PARAMS) -> np.ndarray:
     """The paper's ``[b, m, e] × 4`` for a whole episode: (steps, 12)."""
     speed = _as_steps(slip_speed, "slip_speed").astype(np.float64)
+    contact = _as_steps(contact, "contact").astype(bool)
     e = onset_pulses(contact, rate_hz, params)
     if e.shape != speed.shape:
         raise ValueError(f"contact {e.shape} and slip_speed {speed.shape} differ in shape")
     out = np.empty((len(speed), schema.TACTILE_DIM))
-    out[:, 0::3] = (speed > params.slip_threshold).astype(np.float64)
+    out[:, 0::3] = (contact & (speed > params.slip_threshold)).astype(np.float64)
     out[:, 1::3] = np.minimum(np.maximum(speed, 0.0), params.m_max)
     out[:, 2::3] = e
     return out
