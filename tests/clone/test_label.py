@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -172,3 +173,79 @@ def test_relabelling_makes_another_version_and_keeps_the_first(touch_dataset, tm
     assert history[-1]["params"]["tactile"]["slip_threshold"] == 0.05
     with pytest.raises(FileExistsError):
         label_dataset(open_dataset("test/touch", root), first.root, object_assets=assets, progress=False)
+
+
+def test_provenance_is_what_the_run_used_and_a_changed_resume_is_refused(touch_dataset, tmp_path, monkeypatch):
+    """Interrupted with non-default settings; a resume with any setting changed is refused before it labels
+    anything; the resume with the same settings records, field by field, what the run used."""
+    import hashlib
+
+    from vibeact.clone.replay import ReplayParams
+    from vibeact.clone.scene import ObjectPlacement, RigConfig, build_scene
+    from vibeact.errors import VibeactDataError
+
+    root, assets = touch_dataset
+    ds = open_dataset("test/touch", root)
+    replay = ReplayParams(contacts="all", smoothing_s=0.05)
+    params = tactile.TactileParams(slip_threshold=0.004)
+    real = label_mod._label_one
+
+    def flaky(episode, *args, **kwargs):
+        if episode == 1:
+            raise KeyboardInterrupt
+        return real(episode, *args, **kwargs)
+
+    out = tmp_path / "out"
+    monkeypatch.setattr(label_mod, "_label_one", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        label_dataset(ds, out, object_assets=assets, replay=replay, params=params, progress=False)
+    staging = tmp_path / ".out.label"
+    staged = sorted(p.name for p in staging.iterdir())
+    assert "episode-000000.npz" in staged
+    monkeypatch.setattr(label_mod, "_label_one", real)
+
+    bigger = tmp_path / "other"
+    bigger.mkdir()
+    (bigger / "plate.xml").write_text(assets["plate"].read_text().replace("0.006 0.006 0.003", "0.006 0.006 0.004"))
+    changed = [
+        dict(object_assets=assets, replay=ReplayParams(contacts="all", smoothing_s=0.1), params=params),
+        dict(object_assets=assets, replay=ReplayParams(smoothing_s=0.05), params=params),
+        dict(object_assets=assets, replay=replay, params=tactile.TactileParams()),
+        dict(object_assets=assets, replay=replay, params=tactile.TactileParams(slip_threshold=0.004, m_max=0.06)),
+        dict(object_assets={"plate": bigger / "plate.xml"}, replay=replay, params=params),
+    ]
+    for kw in changed:
+        with pytest.raises(VibeactDataError, match="plan.json"):
+            label_dataset(ds, out, progress=False, **kw)
+        assert sorted(p.name for p in staging.iterdir()) == staged and not out.exists()  # nothing touched
+
+    report = label_dataset(ds, out, object_assets=assets, replay=replay, params=params, progress=False)
+    assert report.resumed == 1 and not staging.exists()
+    entry = open_dataset("test/touch", report.root).meta.history[-1]
+    assert entry["op"] == "label" and entry["content_version"] == "1.1"
+    p = entry["params"]
+    assert set(p) == {"source", "clone_model_sha256", "rig", "object_assets", "replay", "tactile", "fps", "episodes"}
+    assert p["source"] == {"repo_id": "test/touch", "root": str(root), "content_version": "1.0"}
+    plate = assets["plate"].resolve()
+    scene = build_scene(RigConfig(), [ObjectPlacement("plate", asset=plate)])
+    assert p["clone_model_sha256"] == hashlib.sha256(scene.spec.to_xml().encode()).hexdigest()
+    other = build_scene(RigConfig(), [ObjectPlacement("plate", asset=bigger / "plate.xml")])
+    assert p["clone_model_sha256"] != hashlib.sha256(other.spec.to_xml().encode()).hexdigest()
+    rig = RigConfig()
+    sha16 = lambda path: hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]  # noqa: E731
+    assert p["rig"] == {"arm_xml": str(rig.arm_xml), "arm_xml_sha256": sha16(rig.arm_xml),
+                        "hand_xml": str(rig.hand_xml), "hand_xml_sha256": sha16(rig.hand_xml)}
+    assert p["object_assets"] == {"plate": {"path": str(plate), "sha256": sha16(plate)}}
+    assert p["replay"] == {"mode": "kinematic", "contacts": "all", "frictionloss": False,
+                           "joint_velocity": "positions", "smoothing_s": 0.05}
+    dt = 0.015
+    assert p["tactile"] == pytest.approx({
+        "slip_threshold": 0.004, "m_max": 0.05, "onset_pulse_s": 3 * dt, "onset_refractory_s": 2 * dt,
+        "ema_slip_fast": 0.4, "ema_slip_slow": 0.05, "ema_contact": 0.2, "smoother_cap": 0.05,
+        "smoother_fill_s": 5 * dt, "smoother_median_s": 5 * dt, "smoother_alpha": 0.15, "reference_hz": 1 / dt})
+    assert p["fps"] == 100.0 and p["episodes"] == 2
+    # and the labels are those settings' labels: a fresh run with them gives the same columns
+    fresh = label_dataset(ds, tmp_path / "fresh", object_assets=assets, replay=replay, params=params, progress=False)
+    a, b = _labels(report.root)[1], _labels(fresh.root)[1]
+    for k in schema.LABEL_KEYS:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)

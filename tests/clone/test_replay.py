@@ -29,6 +29,46 @@ def _slide(rig, speed, frames=40):
                           {"plate": poses, "plate2": np.repeat(rig.poses["plate2"][None], frames, axis=0)}, fps=FPS)
 
 
+def _contact_frame(rig):
+    """Plate side d (the contact normal, pointing from the tip to the plate), its press-in offset s and two
+    tangents t1, t2 with (d, t1, t2) orthonormal."""
+    d, s = rig.side_only_index("plate", [rig.distal, [0, 0, -1], [0, 0, 1], [1, 0, 0], [-1, 0, 0]])
+    t1 = _tangent(d)
+    return d, s, t1, unit(np.cross(d, t1))
+
+
+def _move(rig, d, s, velocity, frames=30):
+    """The plate pressed 1 mm into the index tip, moving at ``velocity`` (3,) [m/s] in the world."""
+    k = np.arange(frames)[:, None]
+    poses = np.repeat(rig.plate_pose(d, s - 0.001)[None], frames, axis=0)
+    poses[:, :3] += np.asarray(velocity) * k / FPS
+    state = np.repeat(rig.q[None], frames, axis=0)
+    return replay_episode(rig.scene, state, np.zeros_like(state),
+                          {"plate": poses, "plate2": np.repeat(rig.poses["plate2"][None], frames, axis=0)}, fps=FPS)
+
+
+def test_slip_speed_is_the_norm_over_both_tangents(rig):
+    """Sliding along either tangent, or diagonally, gives the sliding speed: the speed is the norm of the two
+    friction rows, not one of them (a one-row speed reads at most cos 45° of a diagonal slide)."""
+    d, s, t1, t2 = _contact_frame(rig)
+    for name, direction in [("t1", t1), ("t2", t2), ("diagonal", unit(t1 + t2)), ("anti-diagonal", unit(t1 - t2)),
+                            ("steep", unit(t1 + 3 * t2))]:
+        res = _move(rig, d, s, 0.02 * direction)
+        assert res.contact[:, 0].all() and not res.contact[:, 1:].any(), name
+        np.testing.assert_allclose(res.slip_speed[:, 0], 0.02, rtol=0.10, err_msg=name)
+
+
+def test_motion_along_the_normal_is_not_slip(rig):
+    """Pressing in along the contact normal is no tangential motion: no slip; a slide with a normal component
+    reads its tangential part only."""
+    d, s, t1, t2 = _contact_frame(rig)
+    press = _move(rig, d, s, -0.01 * d, frames=20)  # 10 mm/s into the tip: 1 → 3 mm deep
+    assert press.contact[:, 0].all() and np.diff(press.penetration[:, 0]).min() > 0
+    assert press.slip_speed[:, 0].max() < 0.001
+    oblique = _move(rig, d, s, 0.02 * t2 - 0.01 * d, frames=20)
+    np.testing.assert_allclose(oblique.slip_speed[:, 0], 0.02, rtol=0.10)
+
+
 def test_sliding_at_20_mm_s_is_slip(rig):
     res = _slide(rig, 0.020)
     assert res.contact[:, 0].all() and not res.contact[:, 1:].any()
