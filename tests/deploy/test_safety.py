@@ -286,3 +286,73 @@ def test_watchdog_check_reads_each_timer_once():
     with pytest.warns(RuntimeWarning, match="stalled"):
         assert wd.check()  # and it still trips on the value it read
     assert trips == ["stall"]
+
+
+SITES = ("palm", *schema.FINGERS)
+
+
+def _named(detail: str) -> set[str]:
+    return {s for s in SITES if f"{s} at" in detail or f"{s} fingertip at" in detail}
+
+
+def _poses(layer: SafetyLayer) -> dict[str, np.ndarray]:
+    """Home, and home with the hand spread (the four tips then differ in every coordinate)."""
+    home = np.clip(layer.scene.home_q, layer.lo, layer.hi)
+    spread = home.copy()
+    rng = np.random.default_rng(0)
+    spread[NA:] = rng.uniform(layer.lo[NA:], layer.hi[NA:]) * 0.5 + 0.5 * home[NA:]
+    return {"home": home, "spread": spread}
+
+
+@pytest.mark.parametrize("pose", ["home", "spread"])
+@pytest.mark.parametrize("side", ["low", "high"])
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_every_face_of_the_workspace_box_for_the_palm_and_each_fingertip(axis, side, pose):
+    """A box 5 cm around all five sites passes; moving one face 1 mm past one site rejects the command and
+    names exactly the sites beyond it (the palm: the box; a fingertip: the box's x, y and upper z faces and
+    the fingertip floor below)."""
+    import mujoco
+
+    probe = SafetyLayer()
+    q = _poses(probe)[pose]
+    palm, tips = probe.site_positions(q)
+    data = mujoco.MjData(probe.model)  # the same sites from a full mj_forward of the same joint positions
+    data.qpos[probe.scene.qpos_adr] = q
+    mujoco.mj_forward(probe.model, data)
+    np.testing.assert_allclose(data.site_xpos[probe.palm_site], palm, atol=1e-12)
+    pos = {"palm": palm, **dict(zip(schema.FINGERS, tips, strict=True))}
+    every = np.stack(list(pos.values()))
+    lo, hi, floor = every.min(0) - 0.05, every.max(0) + 0.05, every[1:, 2].min() - 0.05
+
+    def outside(lo, hi, floor) -> set[str]:
+        out = {"palm"} if (palm < lo).any() or (palm > hi).any() else set()
+        for f, p in zip(schema.FINGERS, tips, strict=True):
+            if p[0] < lo[0] or p[1] < lo[1] or (p > hi).any() or p[2] < floor:
+                out.add(f)
+        return out
+
+    def layer_for(lo, hi, floor) -> SafetyLayer:
+        layer = SafetyLayer(SafetyConfig(workspace_lo=tuple(lo), workspace_hi=tuple(hi), tip_floor_z=float(floor)))
+        layer.reset(q)
+        return layer
+
+    base = layer_for(lo, hi, floor)
+    assert not base.filter(q).rejected and base.in_workspace(q)
+    for site in SITES:
+        lo2, hi2, floor2 = lo.copy(), hi.copy(), floor
+        c = pos[site][axis]
+        if side == "high":
+            hi2[axis] = c - 0.001
+        elif axis == 2 and site != "palm":
+            floor2 = c + 0.001
+        else:
+            lo2[axis] = c + 0.001
+        expected = outside(lo2, hi2, floor2)
+        assert site in expected
+        layer = layer_for(lo2, hi2, floor2)
+        cmd = layer.filter(q)
+        assert cmd.rejected, (site, expected)
+        np.testing.assert_array_equal(cmd.targets, q)  # held at the measured joints
+        ev = layer.events[-1]
+        assert ev.kind == "reject_workspace" and _named(ev.detail) == expected, (site, ev.detail)
+        assert not layer.in_workspace(q)

@@ -10,8 +10,9 @@ drivers, in this order:
    the *measured* joints after :meth:`SafetyLayer.reset`, which may lie just outside the shrunk range);
 4. **workspace** — forward kinematics of the command in the clone model (:func:`vibeact.clone.scene.build_scene`
    + ``mj_kinematics``) puts the palm site and the four fingertip sites somewhere; if the palm is outside
-   ``workspace_lo .. workspace_hi`` (world frame, metres) or a fingertip site is below ``tip_floor_z``, the
-   command is **rejected** and the last safe command is sent again (held).
+   ``workspace_lo .. workspace_hi`` (world frame, metres), a fingertip site outside that box's x, y or upper z
+   faces, or a fingertip site below ``tip_floor_z``, the command is **rejected** and the last safe command is
+   sent again (held).
 
 Non-finite targets (NaN / inf from the policy) are rejected before anything else (kind ``reject_nonfinite``).
 Clamps and rejections are counted and recorded as :class:`SafetyEvent` s.
@@ -146,14 +147,20 @@ class SafetyLayer:
         return self.site_positions(q)[0]
 
     def _outside(self, palm: np.ndarray, tips: np.ndarray) -> str | None:
+        """Why the palm or a fingertip site lies outside the box (tips: its x, y and upper z faces, and the
+        fingertip floor below), naming every site that does; None when all are inside."""
+        why = []
         if not (np.all(palm >= self.box_lo) and np.all(palm <= self.box_hi)):
-            return (f"palm at {np.round(palm, 3).tolist()} outside the workspace box {self.box_lo.tolist()} .. "
-                    f"{self.box_hi.tolist()}")
+            why.append(f"palm at {np.round(palm, 3).tolist()} outside the workspace box {self.box_lo.tolist()} .. "
+                       f"{self.box_hi.tolist()}")
+        tip_lo = np.r_[self.box_lo[:2], -np.inf]
+        for f in np.flatnonzero(np.any(tips < tip_lo, axis=1) | np.any(tips > self.box_hi, axis=1)):
+            why.append(f"{schema.FINGERS[f]} fingertip at {np.round(tips[f], 3).tolist()} outside the workspace box")
         low = np.flatnonzero(tips[:, 2] < self.tip_floor)
         if low.size:
-            return ", ".join(f"{schema.FINGERS[f]} fingertip at z = {tips[f, 2]:.3f}" for f in low) + \
-                f" below the fingertip floor z = {self.tip_floor:.3f}"
-        return None
+            why.append(", ".join(f"{schema.FINGERS[f]} fingertip at z = {tips[f, 2]:.3f}" for f in low)
+                       + f" below the fingertip floor z = {self.tip_floor:.3f}")
+        return "; ".join(why) or None
 
     def in_workspace(self, q: np.ndarray) -> bool:
         return self._outside(*self.site_positions(q)) is None
