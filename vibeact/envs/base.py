@@ -282,8 +282,11 @@ class RigEnv(gym.Env):
         super().reset(seed=seed)
         rng = self.np_random
         dr = self.dr
-        self._compile(mass_scale=float(rng.uniform(*dr.mass_scale)))
+        mass_scale = float(rng.uniform(*dr.mass_scale))
         if self._snapshot is None:
+            # the pre-grasp runs on the nominal masses: its snapshot must not depend on the first episode's draw
+            # (the same seed then gives the same episode on a fresh env and on a used one)
+            self._compile(mass_scale=1.0)
             mujoco.mj_resetData(self.model, self.data)
             self.data.qpos[self.scene.qpos_adr] = self.scene.home_q
             for p in self.objects:
@@ -292,6 +295,7 @@ class RigEnv(gym.Env):
             mujoco.mj_forward(self.model, self.data)
             self._pregrasp()
             self._snapshot = self.snapshot()
+        self._compile(mass_scale=mass_scale)
         self.restore(self._snapshot)
         for name, h in self.scene.objects.items():
             self.model.geom_friction[h.geom_ids, 0] = self._nominal_friction[name] * rng.uniform(*dr.friction_scale)
