@@ -31,5 +31,10 @@ lint: $(STAMP)
 bench: $(STAMP)
 	for b in io label audio_synth synth_rig estimator envs; do $(VENV)/bin/python benchmarks/$$b.py || exit 1; done
 
+# one deliberate bug at a time in a scratch copy; prints which tests catch each (a few CPU minutes)
+.PHONY: mutate
+mutate: $(STAMP)
+	nice -n 10 $(VENV)/bin/python tests/mutation/run.py
+
 clean:
 	rm -rf outputs/demo
