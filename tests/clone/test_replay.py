@@ -200,3 +200,35 @@ def test_velocities_from_positions_are_smoothed_derivatives():
     v_raw = object_velocities(poses, FPS)[10:-10, 0]
     v_smooth = object_velocities(poses, FPS, 0.1)[10:-10, 0]
     assert np.abs(v_raw - 0.01).mean() > 3 * np.abs(v_smooth - 0.01).mean()
+
+
+def test_a_finger_moving_over_a_still_plate_slips_at_its_surface_speed(rig):
+    """The hand's own motion (joint velocities from the recorded positions) is slip too: flexing the index
+    PIP at 0.2 rad/s against a plate on the side of the tip gives the tip surface's tangential speed at the
+    contact point, which the test takes from MuJoCo's Jacobian there (J·q̇ minus its normal part)."""
+    j = schema.JOINTS.index("hand.if_pip")
+    dof = rig.scene.dof_adr[j]
+    jac = np.zeros((3, rig.model.nv))
+    body = rig.model.geom_bodyid[rig.tip_geom]
+    mujoco.mj_jac(rig.model, rig.data, jac, None, rig.data.geom_xpos[rig.tip_geom], body)
+    lateral = unit(np.cross(jac[:, dof], rig.distal))  # perpendicular to the tip's motion and to the finger
+    d, s = rig.side_only_index("plate", [-lateral, lateral])
+    omega, frames = 0.2, 20
+    state = np.repeat(rig.q[None], frames, axis=0)
+    state[:, j] += omega * np.arange(frames) / FPS
+    plate = np.repeat(rig.plate_pose(d, s - 0.001)[None], frames, axis=0)
+    far = np.repeat(rig.poses["plate2"][None], frames, axis=0)
+    res = replay_episode(rig.scene, state, np.zeros_like(state), {"plate": plate, "plate2": far}, fps=FPS)
+    assert res.contact[:, 0].all() and not res.contact[:, 1:].any()
+    for t in (0, frames // 2, frames - 1):  # first, middle and last frame
+        rig.q, q0 = state[t], rig.q
+        rig.forward({"plate": plate[t]})
+        rig.q = q0
+        cons = [c for c in rig.data.contact[:rig.data.ncon] if rig.tip_geom in (c.geom[0], c.geom[1])]
+        assert len(cons) == 1
+        n = cons[0].frame[:3]
+        mujoco.mj_jac(rig.model, rig.data, jac, None, cons[0].pos, body)
+        v = jac[:, dof] * omega
+        expected = np.linalg.norm(v - np.dot(v, n) * n)
+        assert expected > 0.01
+        assert res.slip_speed[t, 0] == pytest.approx(expected, rel=0.05), t

@@ -5,7 +5,10 @@ in :data:`MUTATIONS` replaces one exact piece of source text, runs the test sele
 puts the file back. Prints a table: which mutation was caught, by which tests. A mutation whose text is no
 longer found exactly once is reported as ``stale`` (the code moved on: update the list). ``make mutate`` runs it.
 
-    python tests/mutation/run.py [--only NAME ...] [--no-baseline] [--markdown FILE] [--list]
+    python tests/mutation/run.py [--only NAME ...] [--no-baseline] [--markdown FILE] [--list] [--tests-from REV]
+
+``--tests-from REV`` runs the suite of an older commit instead (its ``tests/``, whole files: the test files of
+each selection that exist there), to see what that suite caught.
 
 Nothing outside the scratch folder is changed. CPU heavy (a few minutes): run it with ``nice``.
 """
@@ -13,6 +16,7 @@ Nothing outside the scratch folder is changed. CPU heavy (a few minutes): run it
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -39,7 +43,8 @@ class Mutation:
 TACTILE = ("tests/test_tactile.py", "tests/test_tactile_reference.py")
 REPLAY = ("tests/clone/test_replay.py::test_slip_speed_is_the_norm_over_both_tangents",
           "tests/clone/test_replay.py::test_motion_along_the_normal_is_not_slip",
-          "tests/clone/test_replay.py::test_sliding_at_20_mm_s_is_slip")
+          "tests/clone/test_replay.py::test_sliding_at_20_mm_s_is_slip",
+          "tests/clone/test_replay.py::test_a_finger_moving_over_a_still_plate_slips_at_its_surface_speed")
 LABEL = ("tests/clone/test_label.py::test_provenance_is_what_the_run_used_and_a_changed_resume_is_refused",)
 SAFETY = ("tests/deploy/test_safety.py",)
 EPISODES = ("tests/envs/test_episodes.py", "tests/envs/test_base.py::test_same_seed_same_rollout")
@@ -80,6 +85,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("replay.with_normal", "vibeact/clone/replay.py", "np.hypot(efc_vel[adr + 1], efc_vel[adr + 2])",
              "np.sqrt(efc_vel[adr] ** 2 + efc_vel[adr + 1] ** 2 + efc_vel[adr + 2] ** 2)", REPLAY,
              "slip speed includes the normal velocity row"),
+    Mutation("replay.recorded_velocity", "vibeact/clone/replay.py", 'if params.joint_velocity == "positions":',
+             "if False:", REPLAY, "joint velocities as recorded, not from the positions (the default)"),
     # ── label provenance and resume ──
     Mutation("label.empty_replay", "vibeact/clone/label.py", '"replay": dataclasses.asdict(replay),',
              '"replay": {},', LABEL, "provenance: empty replay dict"),
@@ -135,6 +142,19 @@ def copy_tree(dst: Path) -> None:
             shutil.copy2(src, dst / rel)
 
 
+def old_suite(tree: Path, rev: str, mutations: list[Mutation]) -> list[Mutation]:
+    """Put ``rev``'s tests/ into ``tree``; each mutation's selection becomes the whole files that exist there."""
+    archive = subprocess.run(["git", "archive", rev, "tests"], cwd=ROOT, check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    known = set(subprocess.run(["git", "ls-tree", "-r", "--name-only", rev, "tests"], cwd=ROOT, check=True,
+                               capture_output=True, text=True).stdout.split())
+    out = []
+    for m in mutations:
+        files = tuple(dict.fromkeys(t.split("::")[0] for t in m.tests if t.split("::")[0] in known))
+        out.append(dataclasses.replace(m, tests=files))
+    return out
+
+
 def run_tests(tree: Path, tests: tuple[str, ...], timeout: float) -> tuple[int, list[str], float]:
     """pytest on ``tests`` in ``tree``: (exit code, failed/errored test names, seconds)."""
     report = tree / ".mutation-report.xml"
@@ -165,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run of every selection")
     ap.add_argument("--markdown", type=Path, help="also write the table (markdown) to this file")
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument("--tests-from", metavar="REV", help="run the test files of this commit's suite instead")
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per pytest run")
     args = ap.parse_args(argv)
     chosen = [m for m in MUTATIONS if not args.only or any(m.name.startswith(o) for o in args.only)]
@@ -179,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="vibeact-mutate-") as tmp:
         tree = Path(tmp)
         copy_tree(tree)
+        if args.tests_from:
+            chosen = old_suite(tree, args.tests_from, chosen)
         if not args.no_baseline:
             selections = sorted({t for m in chosen for t in m.tests})
             rc, failed, secs = run_tests(tree, tuple(selections), args.timeout)
@@ -187,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"the unmutated tree fails {short(failed, 10)}: fix that first", file=sys.stderr)
                 return 2
         for m in chosen:
+            if not m.tests:
+                rows.append((m, "no test file", [], 0.0))
+                continue
             path = tree / m.file
             text = path.read_text()
             n = text.count(m.old)
@@ -205,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     head = "| mutation | what it breaks | result | caught by |\n|---|---|---|---|"
     body = [f"| `{m.name}` | {m.why} | {status} | {short(failed, 4) or '-'} |" for m, status, failed, _ in rows]
     table = "\n".join([head, *body])
-    caught = sum(1 for _, s, _, _ in rows if s == "caught")
+    caught = sum(1 for _, status, _, _ in rows if status == "caught")
     summary = f"{caught} of {len(rows)} mutations caught"
     print()
     print(table)
