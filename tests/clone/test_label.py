@@ -249,3 +249,28 @@ def test_provenance_is_what_the_run_used_and_a_changed_resume_is_refused(touch_d
     a, b = _labels(report.root)[1], _labels(fresh.root)[1]
     for k in schema.LABEL_KEYS:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_label_columns_of_an_episode_that_starts_in_contact():
+    """Worked by hand at 100 fps: a tip in contact from frame 0 gets its onset at frames 0-4 (45 ms → 5 frames);
+    slip presence only where in contact and above 5 mm/s; z is finger-major [b, m, e]."""
+    n = 12
+    contact = np.zeros((n, 4), dtype=np.float32)
+    contact[:, 0] = 1.0  # from the first frame to the last
+    contact[6:, 2] = 1.0  # from frame 6 to the last
+    speed = np.zeros((n, 4), dtype=np.float32)
+    speed[:, 0] = 0.01
+    speed[:, 1] = 0.02  # slip speed without contact: no slip presence
+    speed[-1, 2] = 0.004  # in contact, below the threshold
+    raw = {schema.LABEL_CONTACT_KEY: contact, schema.LABEL_NORMAL_FORCE_KEY: contact * 2.0,
+           schema.LABEL_SLIP_SPEED_KEY: speed}
+    cols = label_mod.label_columns(raw, 100.0, tactile.TactileParams())
+    onset, slip, z = cols[schema.LABEL_ONSET_KEY], cols[schema.LABEL_SLIP_KEY], cols[schema.LABEL_TACTILE_KEY]
+    assert onset[:, 0].tolist() == [1.0] * 5 + [0.0] * 7
+    assert onset[:, 2].tolist() == [0.0] * 6 + [1.0] * 5 + [0.0]
+    assert not onset[:, [1, 3]].any()
+    assert slip[:, 0].tolist() == [1.0] * n and not slip[:, 1:].any()
+    np.testing.assert_array_equal(z[:, 0::3], slip)
+    np.testing.assert_array_equal(z[:, 2::3], onset)
+    np.testing.assert_allclose(z[:, 1::3], speed)
+    np.testing.assert_array_equal(cols[schema.LABEL_NORMAL_FORCE_KEY], contact * 2.0)
