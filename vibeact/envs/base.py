@@ -18,7 +18,7 @@ Observation (``spaces.Dict``)
     the fingertips' contacts at the end of each action (the extraction rule of the clone's labels,
     :class:`vibeact.clone.replay.ContactExtractor`). Variants (``tactile=``): ``none`` (no key), ``onset``
     (e, k = 4), ``onset+slip`` (b and e, 8), ``full`` (legacy ``[b, m, e]``, 12), ``dense`` and
-    ``dense+smoother`` (12). Speeds (m and the dense EMAs of it) are divided by ``m_max`` so every input is
+    ``dense+smoother`` (12). Speeds (m and the dense EMAs of the speed v) are divided by ``m_max`` so every input is
     in [0, 1]; ``info["tactile"]`` holds the unscaled 12-D vector.
 
 Domain randomisation (per episode, :class:`Randomization`)

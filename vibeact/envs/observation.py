@@ -6,7 +6,7 @@ and points, or a policy trained in simulation would see a different input on the
   joint's range and clipped;
 * ``point_cloud`` (N, 3): task-frame points, clipped to [-1, 1] m;
 * ``tactile`` (k,): the variant's observed components of z (:func:`vibeact.tactile.observation_mask`), speeds
-  divided by ``m_max`` — m in the legacy variants, both EMAs of m in the dense ones — so every input is in
+  divided by ``m_max`` — m in the legacy variants, both EMAs of v in the dense ones — so every input is in
   [0, 1]; absent for ``none``.
 """
 
