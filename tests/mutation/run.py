@@ -175,6 +175,8 @@ def run_tests(tree: Path, tests: tuple[str, ...], timeout: float) -> tuple[int, 
 
 
 def short(names: list[str], n: int = 3) -> str:
+    """The first ``n`` test functions (parametrisations merged) and how many more there are."""
+    names = list(dict.fromkeys(name.split("[")[0] for name in names))
     out = ", ".join(names[:n])
     return out + (f" (+{len(names) - n})" if len(names) > n else "")
 
