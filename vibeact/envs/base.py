@@ -18,7 +18,7 @@ Observation (``spaces.Dict``)
     the fingertips' contacts at the end of each action (the extraction rule of the clone's labels,
     :class:`vibeact.clone.replay.ContactExtractor`). Variants (``tactile=``): ``none`` (no key), ``onset``
     (e, k = 4), ``onset+slip`` (b and e, 8), ``full`` (legacy ``[b, m, e]``, 12), ``dense`` and
-    ``dense+smoother`` (12). Speeds (m and the dense EMAs of it) are divided by ``m_max`` so every input is
+    ``dense+smoother`` (12). Speeds (m and the dense EMAs of the speed v) are divided by ``m_max`` so every input is
     in [0, 1]; ``info["tactile"]`` holds the unscaled 12-D vector.
 
 Domain randomisation (per episode, :class:`Randomization`)
@@ -347,8 +347,11 @@ class RigEnv(gym.Env):
         super().reset(seed=seed)
         rng = self.np_random
         dr = self.dr
-        self._compile(mass_scale=float(rng.uniform(*dr.mass_scale)))
+        mass_scale = float(rng.uniform(*dr.mass_scale))
         if self._snapshot is None:
+            # the pre-grasp runs on the nominal masses: its snapshot must not depend on the first episode's draw
+            # (the same seed then gives the same episode on a fresh env and on a used one)
+            self._compile(mass_scale=1.0)
             mujoco.mj_resetData(self.model, self.data)
             self.data.qpos[self.scene.qpos_adr] = self.scene.home_q
             for p in self.objects:
@@ -357,6 +360,7 @@ class RigEnv(gym.Env):
             mujoco.mj_forward(self.model, self.data)
             self._pregrasp()
             self._snapshot = self.snapshot()
+        self._compile(mass_scale=mass_scale)
         self.restore(self._snapshot)
         for name, h in self.scene.objects.items():
             self.model.geom_friction[h.geom_ids, 0] = self._nominal_friction[name] * rng.uniform(*dr.friction_scale)
