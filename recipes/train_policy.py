@@ -19,11 +19,13 @@ task's env (tests, custom envs; ``module:Id`` imports the module first).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import draccus
 import torch
+from stable_baselines3.common.callbacks import BaseCallback
 
 from vibeact.envs import env_id
 from vibeact.policy.ppo import TACTILE_VARIANTS, PPOConfig, count_parameters, load_ppo, make_ppo
@@ -54,7 +56,11 @@ class TrainPolicyConfig(PPOConfig):
 
 
 def main(argv: list[str] | None = None):
-    cfg = draccus.parse(TrainPolicyConfig, args=argv)
+    return train(draccus.parse(TrainPolicyConfig, args=argv))
+
+
+def train(cfg: TrainPolicyConfig, callbacks: Sequence[BaseCallback] = ()) -> PeriodicEval:
+    """One run; ``callbacks`` run after the periodic evaluation (recipes/sweep.py reports it to Ray Tune)."""
     if cfg.tactile not in TACTILE_VARIANTS:
         raise ValueError(f"--tactile={cfg.tactile!r} is not a variant; expected one of {list(TACTILE_VARIANTS)}")
     gym_id = cfg.env_id or env_id(cfg.task)
@@ -86,7 +92,8 @@ def main(argv: list[str] | None = None):
     # 3. learn, with a progress bar and the periodic evaluation (eval.csv, last/best.zip, learning curve)
     evaluator = PeriodicEval(eval_env, out, cfg.eval_every, cfg.eval_episodes, config=cfg,
                              seed=10_000 + 1_000 * cfg.seed, title=f"{cfg.task} · {cfg.tactile} · seed {cfg.seed}")
-    callbacks = [evaluator] + ([ProgressBar(cfg.total_steps, desc=f"{cfg.task}/{cfg.tactile}")] if cfg.progress else [])
+    callbacks = [evaluator, *callbacks] + ([ProgressBar(cfg.total_steps, desc=f"{cfg.task}/{cfg.tactile}")]
+                                           if cfg.progress else [])
     remaining = max(cfg.total_steps - model.num_timesteps, 0)
     t0 = time.perf_counter()
     model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=False)

@@ -182,3 +182,21 @@ def load_recipe() -> Callable[[str], object]:
         return module
 
     return load
+
+
+# ── a local Ray instance for the cluster paths (vibeact.parallel, recipes/sweep.py) ────────────────────
+
+
+@pytest.fixture(scope="session")
+def ray_local(_offline_session: None) -> Iterator[object]:
+    """A Ray instance on 2 CPUs without a dashboard, started once and shut down after the last test."""
+    import sys
+
+    import ray
+
+    with pytest.MonkeyPatch.context() as mp:
+        # the workers import what this process imports: the worktree and the tests' helper modules
+        mp.setenv("PYTHONPATH", os.pathsep.join(p for p in sys.path if p))
+        ray.init(num_cpus=2, include_dashboard=False, configure_logging=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()

@@ -25,6 +25,12 @@ def _dataset_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--revision", default=None)
 
 
+def _ray_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run the tasks on a Ray cluster: auto, HOST:PORT, or local (a Ray instance on this machine); "
+                        "wins over --workers")
+
+
 def _open(args):
     from vibeact.data.dataset import open_dataset
 
@@ -34,7 +40,8 @@ def _open(args):
 def cmd_ingest(args) -> None:
     from vibeact.data.ingest import ingest
 
-    r = ingest(args.raw, args.repo_id, args.root, fps=args.fps, max_clock_offset_s=args.max_clock_offset)
+    r = ingest(args.raw, args.repo_id, args.root, fps=args.fps, max_clock_offset_s=args.max_clock_offset,
+               workers=args.workers, ray=args.ray)
     print(f"{r.root}: {r.sessions} sessions ({r.resumed_sessions} resumed), {r.episodes} episodes, "
           f"{r.frames} frames, {r.audio_seconds:.1f} s audio, {r.wall_seconds:.1f} s "
           f"({r.realtime_factor:.0f}x real time), {len(r.warnings)} warnings")
@@ -83,7 +90,7 @@ def cmd_label(args) -> None:
     assets = {name: Path(path) for name, _, path in (a.partition("=") for a in args.object_asset)}
     params = TactileParams(slip_threshold=args.slip_threshold, m_max=args.m_max)
     report = label_dataset(_open(args), args.out, replay=ReplayParams(contacts=args.contacts), params=params,
-                           object_assets=assets, workers=args.workers)
+                           object_assets=assets, workers=args.workers, ray=args.ray)
     print(f"{report.root}: content version {report.content_version}, {report.episodes} episodes "
           f"({report.resumed} resumed), {report.frames} frames in {report.wall_seconds:.1f} s "
           f"({report.realtime_factor:.0f}x real time)\n")
@@ -100,7 +107,7 @@ def cmd_synth(args) -> None:
     from vibeact.synth.session import synthesize
 
     paths = synthesize(args.kind, args.minutes, args.seed, args.out, session_seconds=args.session_minutes * 60.0,
-                       workers=args.workers)
+                       workers=args.workers, ray=args.ray)
     print(f"{args.out}: {len(paths)} {args.kind} sessions ({args.minutes:g} min, seed {args.seed})")
 
 
@@ -143,6 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--root", type=Path, required=True)
     p.add_argument("--fps", type=int, default=100)
     p.add_argument("--max-clock-offset", type=float, default=1.0, help="largest audio clock offset [s]")
+    p.add_argument("--workers", type=int, default=1, help="sessions staged in parallel")
+    _ray_arg(p)
     p.set_defaults(func=cmd_ingest)
 
     p = sub.add_parser("info", help="episodes, duration, features, audio, versions, history")
@@ -180,6 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     _dataset_args(p)
     p.add_argument("--out", type=Path, default=None, help="new dataset root (default <root>_v<version>)")
     p.add_argument("--workers", type=int, default=1)
+    _ray_arg(p)
     p.add_argument("--slip-threshold", type=float, default=DEFAULT_PARAMS.slip_threshold,
                    help="slip presence threshold [m/s]")
     p.add_argument("--m-max", type=float, default=DEFAULT_PARAMS.m_max, help="slip magnitude clip [m/s]")
@@ -201,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="folder that receives one folder per session")
     p.add_argument("--session-minutes", type=float, default=3.0, help="length of one session")
     p.add_argument("--workers", type=int, default=1, help="sessions synthesized in parallel")
+    _ray_arg(p)
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("viz", help="show one episode in rerun: audio, spectrograms, labels, joints, clone scene")

@@ -9,12 +9,10 @@ version, so labels can be traced to what made them.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import copy
 import dataclasses
 import hashlib
 import json
-import multiprocessing
 import shutil
 import time
 from collections.abc import Iterator
@@ -23,7 +21,6 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from tqdm import tqdm
 
 from vibeact import schema, tactile
 from vibeact.clone.replay import ContactExtractor, ReplayParams, replay_episode, replay_scene
@@ -33,6 +30,7 @@ from vibeact.data.meta import atomic_write_json, bump_minor
 from vibeact.data.writer import EpisodeData, write_dataset
 from vibeact.errors import VibeactDataError
 from vibeact.metrics import rising_edges
+from vibeact.parallel import Where, run_tasks
 
 
 @dataclass
@@ -145,12 +143,14 @@ def label_dataset(
     params: tactile.TactileParams | None = None,
     object_assets: dict[str, Path] | None = None,
     workers: int = 1,
+    ray: str | None = None,
     progress: bool = True,
 ) -> LabelReport:
     """Replay every episode of ``ds`` in the clone and write the labelled dataset (a new content version).
 
     ``out`` defaults to ``<root>_v<new content version>`` beside the source. ``object_assets`` maps object
-    names to MJCF files that replace ``assets/objects/<name>.xml``.
+    names to MJCF files that replace ``assets/objects/<name>.xml``. Episodes are replayed in ``workers``
+    local processes, or as Ray tasks on the cluster at ``ray`` (see :mod:`vibeact.parallel`).
     """
     t0 = time.perf_counter()
     rig, replay, params = rig or RigConfig(), replay or ReplayParams(), params or tactile.TactileParams()
@@ -189,21 +189,10 @@ def label_dataset(
         np.savez(tmp, **cols, penetration=raw["penetration"])
         tmp.rename(staging / f"episode-{e:06d}.npz")
 
-    bar = tqdm(total=len(todo), desc="labelling episodes", unit="episode", disable=not progress)
-    if workers <= 1:
-        _init_worker(rig, objects, assets, replay)
-        for e in todo:
-            save(*_label_one(e, ds.columns(keys, [e]), objects, ds.fps, replay))
-            bar.update()
-    else:
-        ctx = multiprocessing.get_context("spawn")  # no inherited MuJoCo / torch state in the workers
-        with cf.ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                    initargs=(rig, objects, assets, replay)) as pool:
-            pending = {pool.submit(_label_one, e, ds.columns(keys, [e]), objects, ds.fps, replay) for e in todo}
-            for fut in cf.as_completed(pending):
-                save(*fut.result())
-                bar.update()
-    bar.close()
+    tasks = ((f"episode {e}", (e, ds.columns(keys, [e]), objects, ds.fps, replay)) for e in todo)
+    run_tasks(_label_one, tasks, where=Where(workers, ray), total=len(todo), on_result=lambda _, r: save(*r),
+              setup=_init_worker, setup_args=(rig, objects, assets, replay), desc="labelling episodes",
+              unit="episode", progress=progress)
 
     meta = copy.deepcopy(ds.meta)
     meta.record("label", {**provenance, "episodes": ds.num_episodes})

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from vibeact import schema
 from vibeact.audio.storage import StoredAudio, store_audio
@@ -40,6 +39,7 @@ from vibeact.data.recording import (
 )
 from vibeact.data.writer import EpisodeData, write_dataset
 from vibeact.errors import IngestError
+from vibeact.parallel import Where, run_tasks
 
 STAGED_AUDIO = "audio.flac"
 STAGED_FRAMES = "frames.npz"
@@ -181,6 +181,15 @@ def _stage_session(session_dir: Path, dst: Path, fps: int, max_clock_offset_s: f
     return staged
 
 
+def _stage_task(i: int, session_dir: Path, dst: Path, fps: int, max_clock_offset_s: float
+                ) -> tuple[int, dict, list[str]]:
+    """:func:`_stage_session` as a task of :func:`vibeact.parallel.run_tasks`: its warnings come back with it."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        info = _stage_session(session_dir, dst, fps, max_clock_offset_s)
+    return i, info, [str(w.message) for w in caught]
+
+
 def _staged_episodes(staging: Path, staged: list[dict]) -> Iterator[EpisodeData]:
     for i, info in enumerate(staged):
         d = staging / f"session-{i:04d}"
@@ -205,9 +214,15 @@ def ingest(
     *,
     fps: int = schema.DATASET_FPS,
     max_clock_offset_s: float = DEFAULT_MAX_CLOCK_OFFSET_S,
+    workers: int = 1,
+    ray: str | None = None,
     progress: bool = True,
 ) -> IngestReport:
-    """Turn raw sessions into one dataset at ``root``; resumes an interrupted ingest of the same inputs."""
+    """Turn raw sessions into one dataset at ``root``; resumes an interrupted ingest of the same inputs.
+
+    Sessions are staged in ``workers`` local processes, or as Ray tasks on the cluster at ``ray`` (which
+    read the sessions and write the staging folder beside ``root`` themselves: shared storage on a cluster).
+    """
     t0 = time.perf_counter()
     root = Path(root)
     if root.exists():
@@ -234,25 +249,28 @@ def ingest(
     atomic_write_json(plan_file, plan)
 
     report = IngestReport(root=root, sessions=len(sessions))
-    staged: list[dict] = []
-    bar = tqdm(sessions, desc="ingesting sessions", unit="session", disable=not progress)
-    for i, session_dir in enumerate(bar):
-        dst = staging / f"session-{i:04d}"
-        info = _reusable_stage(dst, session_dir)
-        if info is not None:
-            report.resumed_sessions += 1
-        else:
-            shutil.rmtree(dst, ignore_errors=True)  # staged from other inputs, or from files changed since
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                info = _stage_session(session_dir, dst, fps, max_clock_offset_s)
-            report.warnings.extend(str(w.message) for w in caught)
-        clipped = info["audio"]["clipped_fraction"]
+    staged: list[dict | None] = [_reusable_stage(staging / f"session-{i:04d}", s) for i, s in enumerate(sessions)]
+    report.resumed_sessions = sum(info is not None for info in staged)
+
+    def done(_: str, result: tuple[int, dict, list[str]]) -> None:
+        i, staged[i], caught = result
+        report.warnings.extend(caught)
+        clipped = staged[i]["audio"]["clipped_fraction"]
         if clipped > 0:
-            msg = f"{session_dir}: {clipped:.4%} of audio samples are clipped (at full scale)"
-            warnings.warn(msg, stacklevel=2)
+            msg = f"{sessions[i]}: {clipped:.4%} of audio samples are clipped (at full scale)"
+            warnings.warn(msg, stacklevel=3)
             report.warnings.append(msg)
-        staged.append(info)
+
+    for i, info in enumerate(staged):
+        if info is not None:
+            done("", (i, info, []))
+        else:
+            shutil.rmtree(staging / f"session-{i:04d}", ignore_errors=True)  # other inputs, or files changed since
+    todo = [i for i, info in enumerate(staged) if info is None]
+    tasks = ((f"session {sessions[i]}", (i, sessions[i], staging / f"session-{i:04d}", fps, max_clock_offset_s))
+             for i in todo)
+    run_tasks(_stage_task, tasks, where=Where(workers, ray), total=len(todo), on_result=done,
+              desc="ingesting sessions", unit="session", progress=progress)
 
     objects = staged[0]["objects"]
     has_truth = staged[0]["truth"]

@@ -28,10 +28,8 @@ speed of a step is the largest over the tip's contacts, the force their sum.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import json
 import math
-import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +42,7 @@ from tqdm import tqdm
 from vibeact import schema, tactile
 from vibeact.audio.synth import SynthParams, VibroSynth, quantize
 from vibeact.clone.scene import TABLE_TOP_Z
+from vibeact.parallel import Where, run_tasks
 from vibeact.synth.behaviours import (
     OPEN_HAND,
     EpisodeLog,
@@ -431,17 +430,13 @@ def session_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
 
 
-def _one(args: tuple) -> SessionResult:
-    path, kind, seconds, seed, sid = args
-    return run_session(path, kind, seconds, seed, progress=False, session_id=sid)
-
-
 def synthesize(kind: str, minutes: float, seed: int, out: str | Path, *, session_seconds: float = SESSION_S,
-               workers: int = 1, progress: bool = True) -> list[Path]:
+               workers: int = 1, ray: str | None = None, progress: bool = True) -> list[Path]:
     """Synthesize ``minutes`` of ``kind`` sessions (a few minutes each) under ``out``; returns their folders.
 
     Session ``i`` is ``out/<kind>-<seed>-<i:03d>`` with seed :func:`session_seed`; the same arguments give
-    the same bytes, whatever ``workers``.
+    the same bytes, whatever runs them (``workers`` local processes, or Ray tasks on the cluster at ``ray``,
+    which write to ``out`` themselves: an absolute path on a shared filesystem on a cluster).
     """
     if kind not in KINDS:
         raise ValueError(f"session kind {kind!r}: expected one of {KINDS}")
@@ -449,24 +444,20 @@ def synthesize(kind: str, minutes: float, seed: int, out: str | Path, *, session
     n = max(1, math.ceil(total / session_seconds - 1e-9))
     seconds = total / n
     out = Path(out)
-    jobs = [(out / f"{kind}-{seed}-{i:03d}", kind, seconds, session_seed(seed, i), f"synth-{kind}-{seed}-{i:03d}")
-            for i in range(n)]
-    results: list[SessionResult] = []
-    bar = tqdm(total=n, desc=f"synth {kind}", unit="session", disable=not progress)
-    if workers <= 1:
-        for job in jobs:
-            results.append(run_session(*job[:4], progress=progress, session_id=job[4]))
-            bar.update()
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            for r in pool.map(_one, jobs):
-                results.append(r)
-                bar.update()
-    bar.close()
+    jobs = {f"session {kind}-{seed}-{i:03d}": (out / f"{kind}-{seed}-{i:03d}", kind, seconds, session_seed(seed, i),
+                                                f"synth-{kind}-{seed}-{i:03d}") for i in range(n)}
+    results: dict[str, SessionResult] = {}
+    tasks = ((name, (*job, progress and workers <= 1 and not ray)) for name, job in jobs.items())
+    run_tasks(_one, tasks, where=Where(workers, ray), total=n, on_result=results.__setitem__,
+              desc=f"synth {kind}", unit="session", progress=progress)
+    ordered = [results[name] for name in jobs]
     if progress:
-        print(summary_table(results))
-    return [r.path for r in results]
+        print(summary_table(ordered))
+    return [r.path for r in ordered]
+
+
+def _one(path: Path, kind: str, seconds: float, seed: int, sid: str, progress: bool) -> SessionResult:
+    return run_session(path, kind, seconds, seed, progress=progress, session_id=sid)
 
 
 def summary_table(results: list[SessionResult]) -> str:
