@@ -21,6 +21,7 @@ minute-scale smoke run whose numbers say nothing about the method. The budget is
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,6 +35,7 @@ from vibeact.estimator.train import (
     DatasetConfig,
     Evaluation,
     TrainConfig,
+    TrainReport,
     evaluate_all,
     open_config_dataset,
     resolve_device,
@@ -79,34 +81,45 @@ def stage(cfg: AblationConfig, name: str, **kw) -> TrainConfig:
                        audio_cache_dir=str(Path(cfg.output_dir) / "audio_cache"), **kw)
 
 
-def main(argv: list[str] | None = None):
-    cfg = draccus.parse(AblationConfig, args=argv)
+#: the trained chains (recipes/sweep.py runs one trial per chain and seed): an architecture is pretrained then
+#: fine-tuned; the joint row trains once
+CHAINS = ("ie_ih", "se_sh", "se_ih", "joint")
+TAGS = {"ie_ih": "IE+IH", "se_sh": "SE+SH", "se_ih": "SE+IH"}
+
+
+def apply_quick(cfg: AblationConfig) -> AblationConfig:
+    """The ``--quick`` preset, where a field still holds its default."""
     if cfg.quick:
         defaults = AblationConfig()
         for k, v in QUICK.items():
             if getattr(cfg, k) == getattr(defaults, k):
                 setattr(cfg, k, v)
+    return cfg
+
+
+def train_chain(cfg: AblationConfig, chain: str) -> Iterator[tuple[str, TrainReport]]:
+    """Train the stages of one chain in order, yielding ``(stage name, report)`` as each finishes."""
     pre, fin = cfg.pretrain_dataset, cfg.finetune_dataset
+    if chain == "joint":
+        yield "joint IE+IH", train(stage(cfg, "joint_ie_ih", stage="joint", dataset=pre,
+                                         finetune_dataset=copy.copy(fin), variant="ie_ih", lr=cfg.pretrain_lr))
+        return
+    r = train(stage(cfg, f"pretrain_{chain}", stage="pretrain", dataset=pre, variant=chain, lr=cfg.pretrain_lr))
+    yield f"pretrain {TAGS[chain]}", r
+    yield f"finetune {TAGS[chain]}", train(stage(cfg, f"finetune_{chain}", stage="finetune", dataset=fin,
+                                                 init_from=str(r.best_dir), lr=cfg.finetune_lr))
 
-    # 1. the training runs (PT doubles as the pretraining stage of ST IE+IH)
-    runs: dict[str, Path] = {}
-    reports = {}
-    for variant, tag in (("ie_ih", "IE+IH"), ("se_sh", "SE+SH"), ("se_ih", "SE+IH")):
-        r = train(stage(cfg, f"pretrain_{variant}", stage="pretrain", dataset=pre, variant=variant, lr=cfg.pretrain_lr))
-        reports[f"pretrain {tag}"] = r
-        if variant == "ie_ih":
-            runs["PT"] = r.best_dir
-        r = train(stage(cfg, f"finetune_{variant}", stage="finetune", dataset=fin, init_from=str(r.best_dir),
-                        lr=cfg.finetune_lr))
-        reports[f"finetune {tag}"] = r
-        runs[f"ST {tag}"] = r.best_dir
-    r = train(stage(cfg, "joint_ie_ih", stage="joint", dataset=pre, finetune_dataset=copy.copy(fin),
-                    variant="ie_ih", lr=cfg.pretrain_lr))
-    reports["joint IE+IH"] = r
-    runs["JT"] = r.best_dir
 
-    # 2. score every row on the fine-tune set's held-out episodes
-    ds = open_config_dataset(fin, Path(cfg.output_dir) / "audio_cache")
+def row_checkpoints(output_dir: str | Path) -> dict[str, Path]:
+    """The best checkpoint of every Table 1 row (PT is the pretraining stage of ST IE+IH)."""
+    out = Path(output_dir)
+    return {"PT": out / "pretrain_ie_ih" / "best", "JT": out / "joint_ie_ih" / "best",
+            **{f"ST {tag}": out / f"finetune_{chain}" / "best" for chain, tag in TAGS.items()}}
+
+
+def score_rows(cfg: AblationConfig, runs: dict[str, Path]) -> tuple[dict[str, Evaluation], object, list[int]]:
+    """Every row scored on the fine-tune set's held-out episodes; also returns that dataset and the episodes."""
+    ds = open_config_dataset(cfg.finetune_dataset, Path(cfg.output_dir) / "audio_cache")
     episodes = split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed)[1]
     device = resolve_device(cfg.device)
     results: dict[str, Evaluation] = {}
@@ -114,6 +127,17 @@ def main(argv: list[str] | None = None):
         model = TactileEstimator.from_pretrained(str(runs[row])).to(device)
         results[row] = evaluate_all(model, ds, episodes, frame_stride=cfg.eval_frame_stride,
                                     batch_size=cfg.batch_size, device=device, progress=cfg.progress)
+    return results, ds, episodes
+
+
+def main(argv: list[str] | None = None):
+    cfg = apply_quick(draccus.parse(AblationConfig, args=argv))
+
+    # 1. the training runs (PT doubles as the pretraining stage of ST IE+IH)
+    reports = dict(kv for chain in CHAINS for kv in train_chain(cfg, chain))
+
+    # 2. score every row on the fine-tune set's held-out episodes
+    results, ds, episodes = score_rows(cfg, row_checkpoints(cfg.output_dir))
 
     # 3. the table, with the budget
     frames = {k: r.train_frames_per_epoch for k, r in reports.items()}

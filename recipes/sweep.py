@@ -162,7 +162,7 @@ def estimator_trial(config: dict[str, Any]) -> None:
     cfg = draccus.decode(ablation.AblationConfig, {**config["estimator"], "seed": config["seed"]})
     cfg.output_dir = str(Path(cfg.output_dir) / f"seed{config['seed']}")
     for stage, report in ablation.train_chain(cfg, config["chain"]):
-        tune.report({"stage": stage, "best_val_loss": float(report.best_val_loss),
+        tune.report({"stage": stage, "best_score": float(report.best_score), "best_epoch": report.best_epoch,
                      "samples_per_s": float(report.samples_per_s), "best_dir": str(report.best_dir)})
 
 
@@ -266,26 +266,43 @@ def main(argv: list[str] | None = None):
     return final, failed
 
 
-def sweep_estimator(cfg: SweepConfig):
+def sweep_estimator(cfg: SweepConfig) -> dict[int, dict]:
     """Table 1 over seeds: one trial per (architecture chain, seed), then every row scored and tabulated."""
     ablation = _recipe("ablation")
-    est = replace(cfg.estimator, output_dir=str(Path(cfg.estimator.output_dir).resolve()))
-    ablation.apply_quick(est)
+    est = ablation.apply_quick(replace(cfg.estimator, output_dir=str(Path(cfg.estimator.output_dir).resolve())))
     configs = [{"chain": chain, "seed": s, "estimator": draccus.encode(est)} for chain in ablation.CHAINS
                for s in cfg.seeds]
-    results = run_grid(replace(cfg, name=cfg.name if cfg.name != "policy_grid" else "estimator_grid"), configs,
-                       _unwrap(estimator_trial), lambda c: f"{c['chain']}-seed{c['seed']}")
+    name = cfg.name if cfg.name != SweepConfig.name else "estimator_grid"
+    results = run_grid(replace(cfg, name=name), configs, _unwrap(estimator_trial),
+                       lambda c: f"{c['chain']}-seed{c['seed']}")
     failed = [f"{r.config['trial']['chain']}/seed{r.config['trial']['seed']}: {r.error}"
               for r in results if r.error is not None]
-    for line in failed:
-        print(f"failed: {line}")
     if failed:
-        raise RuntimeError(f"{len(failed)} estimator trials failed; rerun with --resume=true")
-    per_seed = {s: ablation.score_rows(replace(est, seed=s, output_dir=str(Path(est.output_dir) / f"seed{s}")),
-                                       ablation.row_checkpoints(Path(est.output_dir) / f"seed{s}"))
-                for s in cfg.seeds}
-    print(ablation.format_table_over_seeds(per_seed))
+        raise RuntimeError(f"estimator trials failed (rerun with --resume=true): {'; '.join(failed)}")
+    per_seed = {}
+    for s in cfg.seeds:
+        seed_cfg = replace(est, seed=s, output_dir=str(Path(est.output_dir) / f"seed{s}"))
+        per_seed[s] = ablation.score_rows(seed_cfg, ablation.row_checkpoints(seed_cfg.output_dir))[0]
+    print(table1_over_seeds(per_seed, ablation.ROWS))
     return per_seed
+
+
+def table1_over_seeds(per_seed: dict[int, dict], rows: tuple[str, ...]) -> str:
+    """Table 1's rows, each metric mean ± std over seeds, against the labels and (synthetic data) the truth."""
+    from vibeact.estimator.train import Evaluation
+
+    metrics = ("onset_f1", "slip_f1", "slip_mae_mm_s")
+    head = f"{'row':<10} | " + " ".join(f"{m:>15}" for m in metrics) + " | " + " ".join(f"{m:>15}" for m in metrics)
+    lines = [f"Table 1 over seeds {sorted(per_seed)} (mean ± std): vs labels | vs world truth", head, "-" * len(head)]
+    for row in rows:
+        cells = []
+        for source in ("labels", "truth"):
+            for m in metrics:
+                v = [Evaluation.means(getattr(ev[row], source))[m] for ev in per_seed.values()
+                     if getattr(ev[row], source) is not None]
+                cells.append(f"{np.mean(v):7.3f} ± {np.std(v):5.3f}" if v else f"{'—':>15}")
+        lines.append(f"{row:<10} | " + " ".join(cells[:3]) + " | " + " ".join(cells[3:]))
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
