@@ -9,7 +9,10 @@ on one core (the process is pinned, thread pools limited to one thread):
 2. replay: :func:`vibeact.clone.replay.replay_episode` (object velocities, forward, contact extraction);
 3. ``label_dataset`` end to end with one worker (column reads, replay, tactile vector, writing the new
    dataset version);
-4. ``label_dataset`` with ``--workers 2`` on two cores (the process is unpinned for this row).
+4. ``label_dataset`` with ``--workers 2`` on two cores (the process is unpinned for this row);
+5. ``label_dataset`` as Ray tasks (``--ray``) on a local Ray instance of two CPUs, started before the timing
+   (its start-up is printed on its own), a first job (worker processes start) and a second one (they are
+   reused); ``--no-ray`` skips these rows.
 """
 
 from __future__ import annotations
@@ -57,6 +60,7 @@ def _best(fn, repeats: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--no-ray", action="store_true", help="skip the Ray row")
     args = parser.parse_args()
     # pinned here, not at import: spawned label workers import this module again and must not be pinned
     os.sched_setaffinity(0, {CPU})
@@ -103,16 +107,26 @@ def main() -> None:
     t_full = _best(lambda: bare(full.model, mujoco.MjData(full.model)), repeats)
     contact_frames = sum(int(r.contact.any(axis=1).sum()) for r in results)
 
-    def end_to_end(workers: int) -> float:
-        out = OUT / f"labelled_w{workers}"
+    def end_to_end(workers: int, ray: str | None = None) -> float:
+        out = OUT / f"labelled_{'ray' if ray else f'w{workers}'}"
         shutil.rmtree(out, ignore_errors=True)
         t0 = time.perf_counter()
-        label_dataset(ds, out, workers=workers, progress=False)
+        label_dataset(ds, out, workers=workers, ray=ray, progress=False)
         return time.perf_counter() - t0
 
     t_label1 = end_to_end(1)
     os.sched_setaffinity(0, _ALL_CPUS)
     t_label2 = end_to_end(2) if len(_ALL_CPUS) >= 2 else float("nan")
+    t_ray = t_ray_cold = t_ray_start = float("nan")
+    if not args.no_ray:
+        import ray
+
+        t0 = time.perf_counter()
+        ray.init(num_cpus=min(2, len(_ALL_CPUS)), include_dashboard=False, log_to_driver=False)
+        t_ray_start = time.perf_counter() - t0
+        t_ray_cold = end_to_end(1, ray="auto")  # the workers start, import vibeact and build the scene
+        t_ray = end_to_end(1, ray="auto")  # the same workers again (each job builds its scene once per worker)
+        ray.shutdown()
     os.sched_setaffinity(0, {CPU})
 
     rows = [
@@ -121,6 +135,9 @@ def main() -> None:
         ("replay_episode (forward + contacts)", t_replay, f"{t_replay / t_bare:.2f}× (goal ≤ 1.5×)"),
         ("label_dataset, 1 worker (end to end)", t_label1, f"{t_label1 / t_bare:.2f}×"),
         (f"label_dataset, 2 workers on {len(_ALL_CPUS)} cores", t_label2, f"{t_label1 / t_label2:.2f}× faster than 1"),
+        ("label_dataset, Ray tasks on 2 CPUs, first job", t_ray_cold,
+         f"{t_label2 / t_ray_cold:.2f}× the speed of 2 workers (ray.init {t_ray_start:.1f} s not counted)"),
+        ("label_dataset, Ray tasks on 2 CPUs, next job", t_ray, f"{t_label2 / t_ray:.2f}× the speed of 2 workers"),
     ]
     print(f"{frames} frames at {fps} Hz ({audio_s:.0f} s, {ds.num_episodes} episodes, {contact_frames} frames with "
           f"fingertip contact), model nq={model.nq} nv={model.nv} ngeom={model.ngeom}; pinned to CPU {CPU}\n")

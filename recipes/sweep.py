@@ -80,7 +80,8 @@ class SweepConfig:
     max_failures: int = 2
     #: continue an earlier sweep: every trial starts from what its run folder holds
     resume: bool = False
-    #: Ray Tune's experiment folder is <storage>/<name>
+    #: Ray Tune's experiment folder (its state and the trials' checkpoints) is <storage>/<name>; a shared path or
+    #: a URI (s3://...) on a cluster
     storage: str = "outputs/sweeps"
     name: str = "policy_grid"
     #: policy grid: every trial writes <runs_dir>/<task>/<variant>/seed<k>
@@ -189,11 +190,12 @@ def run_grid(cfg: SweepConfig, trial_configs: list[dict], trainable, label) -> l
         ray.init(address=cfg.address, include_dashboard=False, configure_logging=False)
     if __name__ != "__main__":  # loaded as a module (tests, notebooks): the trial functions travel by value
         ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    storage = Path(cfg.storage).resolve()
-    experiment = storage / cfg.name
+    # a URI (s3://, gs://) goes to Tune as it is; a path is made absolute (the trials run in other folders)
+    storage = cfg.storage if "://" in cfg.storage else str(Path(cfg.storage).resolve())
+    experiment = f"{storage.rstrip('/')}/{cfg.name}"
     trainable = tune.with_resources(trainable, {"cpu": cfg.cpus_per_trial, "gpu": cfg.gpus_per_trial})
-    if cfg.resume and tune.Tuner.can_restore(str(experiment)):
-        tuner = tune.Tuner.restore(str(experiment), trainable, resume_unfinished=True, resume_errored=True)
+    if cfg.resume and tune.Tuner.can_restore(experiment):
+        tuner = tune.Tuner.restore(experiment, trainable, resume_unfinished=True, resume_errored=True)
     else:
         tuner = tune.Tuner(
             trainable,
@@ -201,7 +203,7 @@ def run_grid(cfg: SweepConfig, trial_configs: list[dict], trainable, label) -> l
             tune_config=tune.TuneConfig(max_concurrent_trials=cfg.max_concurrent_trials or None,
                                         trial_name_creator=lambda t: label(t.config["trial"]),
                                         trial_dirname_creator=lambda t: f"{label(t.config['trial'])}-{t.trial_id}"),
-            run_config=tune.RunConfig(name=cfg.name, storage_path=str(storage), verbose=1,
+            run_config=tune.RunConfig(name=cfg.name, storage_path=storage, verbose=1,
                                       failure_config=tune.FailureConfig(max_failures=cfg.max_failures)),
         )
     return list(tuner.fit())

@@ -1,14 +1,17 @@
-"""recipes/sweep.py --grid=estimator on a local Ray instance: Table 1's chains as Tune trials give the rows
-recipes/ablation.py gives in this process."""
+"""recipes/sweep.py --grid=estimator on a local Ray instance: Table 1's chains as Tune trials, each the
+same training as recipes/ablation.py's chain in this process, then scored into the table over seeds."""
 
 from __future__ import annotations
 
 import math
 
+import draccus
 import pytest
 import torch
+from safetensors.torch import load_file
 
 from vibeact.data.dataset import open_dataset
+from vibeact.estimator.checkpoint import WEIGHTS_FILE
 
 BUDGET = ["--epochs=1", "--frames_per_episode=4", "--batch_size=4", "--stats_windows=16", "--val_frame_stride=40",
           "--eval_frame_stride=40", "--val_fraction=0.34", "--device=cpu", "--progress=false", "--seed=0"]
@@ -22,30 +25,34 @@ def labelled(ingested, tmp_path):
     return ingested.repo_id, report.root
 
 
-def test_estimator_grid_gives_the_ablation_rows(ray_local, labelled, tmp_path, load_recipe, capsys):
+def test_estimator_grid_trains_the_ablation_chains_and_tabulates(ray_local, labelled, tmp_path, load_recipe,
+                                                                  capsys):
     repo, root = labelled
     data = [f"--{s}_dataset.{k}={v}" for s in ("pretrain", "finetune") for k, v in (("repo_id", repo), ("root", root))]
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as in a Ray worker
-    try:
-        local = load_recipe("ablation").main([*data, *BUDGET, f"--output_dir={tmp_path / 'local'}"])
-    finally:
-        torch.set_num_threads(threads)
-    capsys.readouterr()
+    ablation = load_recipe("ablation")
     per_seed = load_recipe("sweep").main(["--grid=estimator", "--seeds=[0]", "--cpus_per_trial=1",
                                           f"--storage={tmp_path / 'tune'}", "--max_failures=0",
                                           *(f"--estimator.{a[2:]}" for a in [*data, *BUDGET]),
                                           f"--estimator.output_dir={tmp_path / 'grid'}"])
     text = capsys.readouterr().out
-    assert list(per_seed) == [0]
-    rows = per_seed[0]
-    assert list(rows) == list(local) == ["PT", "JT", "ST IE+IH", "ST SE+SH", "ST SE+IH"]
-    for row, ev in rows.items():
-        got, want = ev.means(ev.labels), local[row].means(local[row].labels)
-        assert got.keys() == want.keys()
-        for k in got:
-            assert got[k] == pytest.approx(want[k], nan_ok=True) or (math.isnan(got[k]) and math.isnan(want[k])), \
-                (row, k)
-    for chain in ("pretrain_ie_ih", "finetune_ie_ih", "pretrain_se_sh", "finetune_se_ih", "joint_ie_ih"):
-        assert (tmp_path / "grid" / "seed0" / chain / "best").is_dir(), chain
-    assert "Table 1 over seeds [0]" in text and "ST SE+IH" in text
+    grid = tmp_path / "grid" / "seed0"
+    for chain in ("pretrain_ie_ih", "finetune_ie_ih", "pretrain_se_sh", "finetune_se_sh", "pretrain_se_ih",
+                  "finetune_se_ih", "joint_ie_ih"):
+        assert (grid / chain / "best" / WEIGHTS_FILE).is_file(), chain
+    assert list(per_seed) == [0] and list(per_seed[0]) == list(ablation.ROWS)
+    assert all(math.isfinite(ev.means(ev.labels)["onset_f1"]) for ev in per_seed[0].values())
+    assert "Table 1 over seeds [0]" in text and all(row in text for row in ablation.ROWS)
+
+    # a trial is ablation.py's chain run in this process, weight for weight
+    cfg = draccus.parse(ablation.AblationConfig, args=[*data, *BUDGET, f"--output_dir={tmp_path / 'local'}"])
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in a Ray worker
+    try:
+        [(name, report)] = list(ablation.train_chain(cfg, "joint"))
+    finally:
+        torch.set_num_threads(threads)
+    assert name == "joint IE+IH"
+    want, got = load_file(report.best_dir / WEIGHTS_FILE), load_file(grid / "joint_ie_ih" / "best" / WEIGHTS_FILE)
+    assert want.keys() == got.keys()
+    for k in want:
+        torch.testing.assert_close(got[k], want[k], rtol=0, atol=0, msg=k)
