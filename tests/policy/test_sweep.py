@@ -40,7 +40,8 @@ def test_policy_grid_reports_resumes_and_matches_local_runs(ray_local, tmp_path,
 
     final, failed = sweep.main([
         "--tasks=[cube_rotation,peg_climb]", "--variants=[none,full]", "--seeds=[0]", "--cpus_per_trial=1",
-        f"--runs_dir={runs}", f"--storage={tmp_path / 'tune'}", "--name=tiny", "--resume=true", "--eval_episodes=2", "--max_failures=0",
+        f"--runs_dir={runs}", f"--storage={tmp_path / 'tune'}", "--name=tiny", "--resume=true", "--eval_episodes=2",
+        "--max_failures=0",
         *(f"--train.{a[2:]}" for a in TRAIN), f"--train.total_steps={STEPS}"])
     text = capsys.readouterr().out
 
