@@ -15,10 +15,12 @@
 Policy grid: one trial per (task, variant, seed) calls ``train_policy.train`` with ``--train.*`` as its settings
 and ``output_dir=<runs_dir>/<task>/<variant>/seed<k>`` (the layout ``eval_policy.py`` reads), reports every
 periodic evaluation with ``tune.report`` (timesteps, success and drop rate, mean return) together with the run
-folder as its checkpoint, and resumes from that checkpoint when Tune restarts it (``--max_failures``) or when
-the sweep is run again with ``--resume=true`` (a run folder holding ``last.zip`` continues up to
-``--train.total_steps``). The trials' final numbers are printed as a table; then ``eval_policy.py`` evaluates
-every run under ``runs_dir`` into its success table and the per-task learning-curve figures.
+folder as its checkpoint, and resumes from that checkpoint when Tune restarts it (``--max_failures``).
+``--resume=true`` restores the experiment ``<storage>/<name>`` when it exists (its unfinished and failed trials
+continue from their checkpoints); under a new ``--name`` it starts a sweep whose trials continue from what their
+run folders hold (``last.zip``, up to ``--train.total_steps``). The trials' final numbers are printed as a
+table; then ``eval_policy.py`` evaluates every run under ``runs_dir`` into its success table and the per-task
+learning-curve figures.
 
 Estimator grid: one trial per (architecture, seed) trains its stages in order (pretrain, then fine-tune; the
 joint row trains once), reporting each stage; the rows are then scored and printed as Table 1, mean ± std over
@@ -86,12 +88,12 @@ class SweepConfig:
     name: str = "policy_grid"
     #: policy grid: every trial writes <runs_dir>/<task>/<variant>/seed<k>
     runs_dir: str = "outputs/policies"
-    #: the settings of every policy trial (task, tactile, seed and output_dir are set per trial)
-    train: TrainPolicyConfig = field(default_factory=lambda: TrainPolicyConfig(progress=False, vec="dummy"))
+    #: the settings of every policy trial (task, tactile, seed and output_dir are set per trial, no progress bars)
+    train: TrainPolicyConfig = field(default_factory=TrainPolicyConfig)
     #: episodes per run of the final eval_policy.py table (0: no table, only the trials' own evaluations)
     eval_episodes: int = 20
     #: the estimator grid's datasets and budget (recipes/ablation.py's flags; its seed is set per trial)
-    estimator: AblationConfig = field(default_factory=lambda: AblationConfig(progress=False))
+    estimator: AblationConfig = field(default_factory=AblationConfig)
 
 
 # ── policy trials ──────────────────────────────────────────────────────────────────────────────────
@@ -148,7 +150,7 @@ def policy_trial(config: dict[str, Any]) -> None:
         resume = True
     cfg = draccus.decode(train_policy.TrainPolicyConfig, {
         **config["train"], "task": config["task"], "tactile": config["tactile"], "seed": config["seed"],
-        "output_dir": str(run_dir), "resume": resume})
+        "output_dir": str(run_dir), "resume": resume, "progress": False})  # no bars in the trials' logs
     train_policy.train(cfg, callbacks=[TuneReport(run_dir)])
 
 
@@ -160,7 +162,7 @@ def estimator_trial(config: dict[str, Any]) -> None:
     from ray import tune
 
     ablation = _recipe("ablation")
-    cfg = draccus.decode(ablation.AblationConfig, {**config["estimator"], "seed": config["seed"]})
+    cfg = draccus.decode(ablation.AblationConfig, {**config["estimator"], "seed": config["seed"], "progress": False})
     cfg.output_dir = str(Path(cfg.output_dir) / f"seed{config['seed']}")
     for stage, report in ablation.train_chain(cfg, config["chain"]):
         tune.report({"stage": stage, "best_score": float(report.best_score), "best_epoch": report.best_epoch,
