@@ -197,6 +197,13 @@ def ray_local(_offline_session: None) -> Iterator[object]:
     with pytest.MonkeyPatch.context() as mp:
         # the workers import what this process imports: the worktree and the tests' helper modules
         mp.setenv("PYTHONPATH", os.pathsep.join(p for p in sys.path if p))
-        ray.init(num_cpus=2, include_dashboard=False, configure_logging=False, log_to_driver=False)
+        for attempt in range(3):  # Ray waits 30 s (fixed) for its raylet: an overloaded machine can miss that
+            try:
+                ray.init(num_cpus=2, include_dashboard=False, configure_logging=False, log_to_driver=False)
+                break
+            except Exception as exc:  # noqa: BLE001
+                ray.shutdown()
+                if attempt == 2 or "timed out during startup" not in str(exc):
+                    raise
     yield ray
     ray.shutdown()
