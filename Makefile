@@ -33,3 +33,10 @@ bench: $(STAMP)
 
 clean:
 	rm -rf outputs/demo
+
+# the rerun web viewer in headless Chromium: screenshots under outputs/viewer_check/, fails on an empty view;
+# installs Chromium with apt-get where missing (VIEWER_CHECK_ARGS=--no-install: skip instead)
+.PHONY: viewer-check
+VIEWER_CHECK_ARGS ?=
+viewer-check: $(STAMP)
+	HF_HUB_OFFLINE=1 $(VENV)/bin/python scripts/viewer_check.py $(VIEWER_CHECK_ARGS)

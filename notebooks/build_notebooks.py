@@ -2,7 +2,9 @@
 
     .venv/bin/python notebooks/build_notebooks.py
 
-and commit the notebooks as written: without outputs). ``tests/test_notebooks.py`` executes them.
+and commit them executed, with their outputs: ``build_notebooks.py --execute KEY=VALUE ...`` runs each with
+those ``VIBEACT_NB_*`` settings first (``notebooks/README.md`` has the command). ``tests/test_notebooks.py``
+executes them again.
 """
 
 from __future__ import annotations
@@ -455,6 +457,11 @@ for kind, expected in ENTITY_PATHS.items():
     print(f"  {kind:12s} {have}/{len(expected)} of the episode logger's paths")
 print("\\n".join(["first paths:", *paths[:12], "..."]))
 '''),
+    md("## What the viewer shows\n\nThe default layout of such an `.rrd` in rerun's web viewer (screenshots "
+       "taken by `make viewer-check`, described in `docs/viewer.md`): the clone with contacts and slip arrows, "
+       "the episode panel, arm and hand joints, the fingertip audio, the log-mel spectrograms and one tab per "
+       "tactile quantity with a plot per finger.\n\n![default layout](../docs/images/viewer_default.png)\n\n"
+       "At the episode's fastest slip:\n\n![a slipping instant](../docs/images/viewer_slip.png)"),
     md("## Open it\n\nIn a terminal: `rerun <path>` (the `rerun` viewer comes with `rerun-sdk`, e.g. "
        "`.venv/bin/rerun`). Inside the notebook: with rerun's notebook extra installed (`pip install "
        "'rerun-sdk[notebook]'`) the cell below embeds the viewer; without it, it only prints the command."),
@@ -491,10 +498,67 @@ def build(name: str) -> nbformat.NotebookNode:
     return nb
 
 
-def main() -> None:
-    for name in NOTEBOOKS:
-        nbformat.write(build(name), HERE / name)
-        print(f"wrote {HERE / name}")
+def execute(nb: nbformat.NotebookNode, env: dict[str, str], timeout_s: int = 1200) -> nbformat.NotebookNode:
+    """Run ``nb`` in a fresh kernel of this interpreter (a temporary kernelspec), working directory the
+    repository root, with ``env`` set; its outputs are kept, its run times left out (stable bytes)."""
+    import os
+    import tempfile
+
+    from ipykernel.kernelspec import install
+    from nbclient import NotebookClient
+
+    with tempfile.TemporaryDirectory() as tmp:
+        install(prefix=tmp, kernel_name="python3")
+        saved = dict(os.environ)
+        os.environ.update(env)
+        os.environ["JUPYTER_PATH"] = os.pathsep.join(filter(None, [f"{tmp}/share/jupyter", saved.get("JUPYTER_PATH")]))
+        os.environ.pop("MPLBACKEND", None)  # the inline backend: figures become outputs
+        try:
+            NotebookClient(nb, timeout=timeout_s, kernel_name="python3",
+                           resources={"metadata": {"path": str(HERE.parent)}}).execute()
+        finally:
+            os.environ.clear()
+            os.environ.update(saved)
+    for cell in nb.cells:
+        cell.metadata.pop("execution", None)
+        for out in cell.get("outputs", []):
+            if "image/png" in out.get("data", {}):
+                out["data"]["image/png"] = small_png(out["data"]["image/png"])
+    return nb
+
+
+def small_png(b64: str, width: int = 760, colors: int = 48) -> str:
+    """A figure output re-encoded small (at most ``width`` pixels wide, a palette of ``colors``)."""
+    import base64
+    import io
+
+    from PIL import Image
+
+    img = Image.open(io.BytesIO(base64.b64decode(b64))).convert("RGB")
+    if img.width > width:
+        img = img.resize((width, round(img.height * width / img.width)), Image.LANCZOS)
+    buf = io.BytesIO()
+    img.quantize(colors=colors, method=Image.Quantize.MEDIANCUT).save(buf, format="PNG", optimize=True)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Write the notebooks; ``--execute KEY=VALUE ...``: run them first (``VIBEACT_NB_*`` settings) and store
+    them with their outputs, as they are committed."""
+    import argparse
+
+    p = argparse.ArgumentParser(description="write (and run) the quickstart notebooks")
+    p.add_argument("--execute", nargs="*", metavar="KEY=VALUE", default=None,
+                   help="run each notebook with these environment settings and keep its outputs")
+    p.add_argument("--only", nargs="*", default=None, help="notebook names (default: all)")
+    args = p.parse_args(argv)
+    env = dict(kv.split("=", 1) for kv in (args.execute or []))
+    for name in args.only or NOTEBOOKS:
+        nb = build(name)
+        if args.execute is not None:
+            nb = execute(nb, env)
+        nbformat.write(nb, HERE / name)
+        print(f"wrote {HERE / name}" + (" (executed)" if args.execute is not None else ""))
 
 
 if __name__ == "__main__":

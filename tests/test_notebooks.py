@@ -27,7 +27,9 @@ TRAIN_FLAGS = ("--variant=se_sh --epochs=1 --frames_per_episode=6 --batch_size=6
                "--val_frame_stride=8 --device=cpu --progress=false")
 
 
-def test_notebooks_are_committed_without_outputs():
+def test_notebooks_are_committed_executed_with_small_outputs():
+    """The committed notebooks are the generator's cells, run: outputs (figures) a reader sees without
+    running anything, no errors, and small files."""
     spec = importlib.util.spec_from_file_location("vibeact_build_notebooks", NOTEBOOKS / "build_notebooks.py")
     generator = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(generator)
@@ -36,9 +38,16 @@ def test_notebooks_are_committed_without_outputs():
         nb = nbformat.read(NOTEBOOKS / name, as_version=4)
         nbformat.validate(nb)
         assert nb.cells[0].cell_type == "markdown" and "make demo" in nb.cells[0].source, name
-        for cell in nb.cells:
-            if cell.cell_type == "code":
-                assert not cell.outputs and cell.execution_count is None, f"{name}: clear its outputs"
+        built = generator.build(name)
+        assert [c.source for c in nb.cells] == [c.source for c in built.cells], f"{name}: regenerate it"
+        code = [c for c in nb.cells if c.cell_type == "code"]
+        assert all(c.execution_count is not None and c.outputs for c in code), f"{name}: execute it"
+        assert not any(o.output_type == "error" for c in code for o in c.outputs), name
+        assert (NOTEBOOKS / name).stat().st_size < 800_000, f"{name}: outputs too large"
+    for name in ("01_load_and_plot.ipynb", "02_finetune_estimator.ipynb"):
+        nb = nbformat.read(NOTEBOOKS / name, as_version=4)
+        figures = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
+        assert figures, f"{name}: no figure among its outputs"
 
 
 @pytest.fixture(scope="module")

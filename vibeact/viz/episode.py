@@ -5,22 +5,8 @@ Conventions follow LeRobot's own viewer (``lerobot-dataset-viz``): a ``frame_ind
 ``+1.234 s`` rather than a 1970 date), ``rr.Scalars`` for signals, and a default blueprint. Everything of an
 episode is sent in columns (``send_columns``), never one ``rr.log`` per sample or frame.
 
-Entity layout (the paths below are :data:`ENTITY_PATHS`; :class:`~vibeact.viz.live.LiveLogger` uses the same)::
-
-    audio/<mic>                       Scalars, timestamp only     8 waveforms (schema.MICROPHONES order)
-    spectrogram/<mic>                 DepthImage + colormap       log-mel of the last second, every stride
-    labels/<quantity>/<finger>        Scalars                     contact, onset, slip, slip_magnitude [m/s],
-                                                                  normal_force [N] (clone labels)
-    predictions/<quantity>/<finger>   Scalars                     onset, slip, slip_magnitude (the estimator's
-                                                                  12-D tactile vector [b, m, e]) and
-                                                                  onset_prob, slip_prob
-    joints/state | velocity | action  Scalars (23 series)         schema.JOINTS order, names on the entity
-    scene/world/<geom>                static primitives           floor, pedestal (world-body geoms)
-    scene/bodies/<body>               Transform3D over time       one per body with geoms (``/`` → ``.``)
-    scene/bodies/<body>/<geom>        static Transform3D + shape  boxes, capsules, cylinders, spheres, ...
-    scene/contacts/<finger>           Points3D over time          fingertip contact points (dist <= 0)
-    scene/slip/<finger>               Arrows3D over time          tangential slip velocity of the fingertip
-                                                                  relative to what it touches, x arrow_scale_s
+The entity layout is :mod:`vibeact.viz.paths` (:class:`~vibeact.viz.live.LiveLogger` uses the same), the
+default layout and the series styles :mod:`vibeact.viz.layout`.
 
 Audio is shown peak-preserving decimated: with ``audio_decimation`` k > 1 every block of ``2k`` samples is
 shown by its minimum and maximum sample (at their own sample times), ``2 * sample_rate / (2k)`` points per
@@ -42,69 +28,33 @@ import mujoco
 import numpy as np
 
 from vibeact import schema
-
-# ── entity paths ───────────────────────────────────────────────────────────────────────────────────
-AUDIO = "audio"
-SPECTROGRAM = "spectrogram"
-LABELS = "labels"
-PREDICTIONS = "predictions"
-JOINTS = "joints"
-SCENE = "scene"
-FRAME_TIMELINE = "frame_index"
-TIME_TIMELINE = "timestamp"
-
-#: label quantities logged per finger (``labels/<quantity>/<finger>``)
-LABEL_QUANTITIES = ("contact", "onset", "slip", "slip_magnitude", "normal_force")
-#: prediction quantities: the tactile vector's components, and (episodes only) the two probabilities
-PREDICTION_QUANTITIES = ("onset", "slip", "slip_magnitude")
-PROBABILITY_QUANTITIES = ("onset_prob", "slip_prob")
-JOINT_SIGNALS = ("state", "velocity", "action")
-
-FINGER_COLORS = {"index": (230, 75, 60), "middle": (60, 160, 230), "ring": (90, 200, 90), "thumb": (240, 180, 40)}
-
-
-def audio_path(mic: str) -> str:
-    return f"{AUDIO}/{mic}"
-
-
-def spectrogram_path(mic: str) -> str:
-    return f"{SPECTROGRAM}/{mic}"
-
-
-def label_path(quantity: str, finger: str) -> str:
-    return f"{LABELS}/{quantity}/{finger}"
-
-
-def prediction_path(quantity: str, finger: str) -> str:
-    return f"{PREDICTIONS}/{quantity}/{finger}"
-
-
-def joint_path(signal: str) -> str:
-    return f"{JOINTS}/{signal}"
-
-
-def body_path(body_name: str) -> str:
-    return f"{SCENE}/bodies/{body_name.replace('/', '.')}"
-
-
-def contact_path(finger: str) -> str:
-    return f"{SCENE}/contacts/{finger}"
-
-
-def slip_path(finger: str) -> str:
-    return f"{SCENE}/slip/{finger}"
-
-
-ENTITY_PATHS = {
-    "audio": [audio_path(m) for m in schema.MICROPHONES],
-    "spectrogram": [spectrogram_path(m) for m in schema.MICROPHONES],
-    "labels": [label_path(q, f) for q in LABEL_QUANTITIES for f in schema.FINGERS],
-    "predictions": [prediction_path(q, f) for q in (*PREDICTION_QUANTITIES, *PROBABILITY_QUANTITIES)
-                    for f in schema.FINGERS],
-    "joints": [joint_path(s) for s in JOINT_SIGNALS],
-    "contacts": [contact_path(f) for f in schema.FINGERS],
-    "slip": [slip_path(f) for f in schema.FINGERS],
-}
+from vibeact.viz import layout
+from vibeact.viz.layout import FINGER_COLORS, blueprint  # noqa: F401  (re-exported)
+from vibeact.viz.paths import (  # noqa: F401  (re-exported: the entity layout)
+    AUDIO,
+    ENTITY_PATHS,
+    FRAME_TIMELINE,
+    INFO,
+    JOINT_PARTS,
+    JOINT_SIGNALS,
+    JOINTS,
+    LABEL_QUANTITIES,
+    LABELS,
+    PREDICTION_QUANTITIES,
+    PREDICTIONS,
+    PROBABILITY_QUANTITIES,
+    SCENE,
+    SPECTROGRAM,
+    TIME_TIMELINE,
+    audio_path,
+    body_path,
+    contact_path,
+    joint_path,
+    label_path,
+    prediction_path,
+    slip_path,
+    spectrogram_path,
+)
 
 
 def _rr():
@@ -210,22 +160,40 @@ def send_spectrograms(rec, images: np.ndarray, indexes: list, db_range: tuple[fl
                          columns=rr.DepthImage.columns(buffer=images[:, ch].reshape(n, -1)))
 
 
+def spectrogram_ticks(height: int, width: int, f_min: float, f_max: float) -> tuple[np.ndarray, list[str]]:
+    """Image positions (pixels, y down) and texts of the scale marks drawn on a spectrogram: the top and bottom
+    band edges near the left edge, "now" near the right edge (the newest frame). The viewer centres a label
+    on its point and draws it just below, so the points sit a little inside the image."""
+    pos = [[0.14 * width, 0.0], [0.16 * width, 0.8 * height], [0.9 * width, 0.8 * height]]
+    return np.array(pos), [f"{f_max / 1000:g} kHz", f"{f_min / 1000:g} kHz", "now"]
+
+
+def log_spectrogram_scale(rec, height: int, width: int, f_min: float, f_max: float) -> None:
+    """Static frequency and time marks in every spectrogram view (``spectrogram/<mic>/scale``)."""
+    rr = _rr()
+    pos, texts = spectrogram_ticks(height, width, f_min, f_max)
+    for mic in schema.MICROPHONES:
+        rec.log(f"{spectrogram_path(mic)}/scale", rr.Points2D(pos, labels=texts, radii=0.5, colors=[(255, 255, 255)],
+                                                             show_labels=True), static=True)
+
+
 # ── per-finger scalars ───────────────────────────────────────────────────────────────────────────────
 
 
-def log_series_names(rec, static_names: Mapping[str, Sequence[str] | str], colors: Mapping | None = None) -> None:
-    """Static ``SeriesLines`` names (and colours) of scalar entities."""
+def log_series_styles(rec, styles: Mapping[str, Mapping]) -> None:
+    """Static ``SeriesLines`` of scalar entities: ``{path: SeriesLines fields}``."""
     rr = _rr()
-    for path, names in static_names.items():
-        names = [names] if isinstance(names, str) else list(names)
-        kw = {"colors": colors[path]} if colors and path in colors else {}
-        rec.log(path, rr.SeriesLines(names=names, **kw), static=True)
+    for path, fields in styles.items():
+        rec.log(path, rr.SeriesLines(**fields), static=True)
 
 
-def finger_series_styles(root: str, quantities: Sequence[str], suffix: str) -> tuple[dict, dict]:
-    names = {f"{root}/{q}/{f}": f"{f} {suffix}" for q in quantities for f in schema.FINGERS}
-    colors = {f"{root}/{q}/{f}": [FINGER_COLORS[f]] for q in quantities for f in schema.FINGERS}
-    return names, colors
+def log_fixed_styles(rec) -> None:
+    """Names and colours of the joint and audio series (the same in episodes and live runs)."""
+    log_series_styles(rec, {joint_path(s, part): {"names": layout.joint_names(part),
+                                                  "colors": layout.joint_colors(part)}
+                            for s in JOINT_SIGNALS for part in JOINT_PARTS})
+    log_series_styles(rec, {audio_path(f"{f}-{k + 1}"): {"names": [f"{f}-{k + 1}"], "colors": [c], "widths": [1.0]}
+                            for f in schema.FINGERS for k, c in enumerate(layout.mic_colors(f))})
 
 
 def send_finger_scalars(rec, root: str, quantity: str, values: np.ndarray, indexes: list) -> None:
@@ -243,6 +211,13 @@ def send_vector(rec, path: str, values: np.ndarray, indexes: list) -> None:
     values = np.asarray(values, dtype=np.float64)
     rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values).partition(
         np.full(len(values), values.shape[1])))
+
+
+def send_joints(rec, signal: str, values: np.ndarray, indexes: list) -> None:
+    """``values`` (frames, 23) in ``schema.JOINTS`` order → ``joints/<signal>/arm`` and ``.../hand``."""
+    values = np.asarray(values, dtype=np.float64)
+    for part, cols in JOINT_PARTS.items():
+        send_vector(rec, joint_path(signal, part), values[:, cols], indexes)
 
 
 # ── the clone scene ──────────────────────────────────────────────────────────────────────────────────
@@ -393,60 +368,28 @@ class ContactReader:
 
 def send_contacts(rec, frames: Sequence[FingertipContacts], indexes: list | None, arrow_scale_s: float) -> None:
     """Contact points and slip arrows (vector = slip velocity x ``arrow_scale_s``) of each frame, per finger;
-    frames without a contact log empty batches (nothing drawn). ``indexes`` None: log the last frame."""
+    frames without a contact log empty batches (nothing drawn). ``indexes`` None: log the last frame.
+    Points and arrows are drawn in ``layout.CONTACT_COLOR``, which no geom uses."""
     rr = _rr()
+    color = [layout.CONTACT_COLOR]
+    points_style = {"radii": layout.CONTACT_RADIUS_M, "colors": color}
+    arrows_style = {"radii": layout.SLIP_ARROW_RADIUS_M, "colors": color}
     for f, finger in enumerate(schema.FINGERS):
-        color = [FINGER_COLORS[finger]]
         pts = [np.asarray(fr.points[f]).reshape(-1, 3) for fr in frames]
         vel = [np.asarray(fr.slip[f]).reshape(-1, 3) for fr in frames]
         if indexes is None:
-            rec.log(contact_path(finger), rr.Points3D(pts[-1], radii=0.004, colors=color))
-            rec.log(slip_path(finger), rr.Arrows3D(vectors=vel[-1] * arrow_scale_s, origins=pts[-1], colors=color))
+            rec.log(contact_path(finger), rr.Points3D(pts[-1], **points_style))
+            rec.log(slip_path(finger), rr.Arrows3D(vectors=vel[-1] * arrow_scale_s, origins=pts[-1], **arrows_style))
             continue
         lengths = np.array([len(p) for p in pts], dtype=np.int64)
         allp = np.concatenate(pts) if lengths.sum() else np.zeros((0, 3))
         allv = np.concatenate(vel) if lengths.sum() else np.zeros((0, 3))
-        rec.log(contact_path(finger), rr.Points3D.from_fields(radii=0.004, colors=color), static=True)
-        rec.log(slip_path(finger), rr.Arrows3D.from_fields(colors=color, radii=0.0015), static=True)
+        rec.log(contact_path(finger), rr.Points3D.from_fields(**points_style), static=True)
+        rec.log(slip_path(finger), rr.Arrows3D.from_fields(**arrows_style), static=True)
         rec.send_columns(contact_path(finger), indexes=indexes,
                          columns=rr.Points3D.columns(positions=allp).partition(lengths))
         rec.send_columns(slip_path(finger), indexes=indexes,
                          columns=rr.Arrows3D.columns(vectors=allv * arrow_scale_s, origins=allp).partition(lengths))
-
-
-# ── blueprint ────────────────────────────────────────────────────────────────────────────────────────
-
-
-def blueprint(predictions: bool = True, audio_window_s: float = 1.0):
-    """The default layout: 3D clone scene and joints | audio per finger | spectrograms and label plots."""
-    import rerun.blueprint as rrb
-
-    cursor = rrb.TimeRangeBoundary.cursor_relative
-    audio_range = rrb.VisibleTimeRange(TIME_TIMELINE, start=cursor(seconds=-audio_window_s), end=cursor(seconds=0.0))
-    audio_views = [rrb.TimeSeriesView(origin=AUDIO, name=f"audio {f}", contents=[f"{AUDIO}/{f}-*"],
-                                      time_ranges=[audio_range]) for f in schema.FINGERS]
-    spectro = rrb.Grid(*[rrb.Spatial2DView(origin=spectrogram_path(m), name=m) for m in schema.MICROPHONES],
-                       grid_columns=2, name="log-mel, last second")
-    label_views = []
-    for q in LABEL_QUANTITIES:
-        contents = [f"{LABELS}/{q}/**"]
-        if predictions and q in PREDICTION_QUANTITIES:
-            contents.append(f"{PREDICTIONS}/{q}/**")
-            if f"{q}_prob" in PROBABILITY_QUANTITIES:
-                contents.append(f"{PREDICTIONS}/{q}_prob/**")
-        label_views.append(rrb.TimeSeriesView(origin="/", contents=contents, name=q))
-    left = rrb.Vertical(
-        rrb.Spatial3DView(origin=SCENE, name="clone"),
-        rrb.Tabs(*[rrb.TimeSeriesView(origin=joint_path(s), name=f"joint {s}") for s in JOINT_SIGNALS]),
-        row_shares=[3, 1],
-    )
-    return rrb.Blueprint(
-        rrb.Horizontal(left, rrb.Vertical(*audio_views, name="audio"),
-                       rrb.Vertical(spectro, rrb.Vertical(*label_views), row_shares=[1, 2]),
-                       column_shares=[2, 1, 1]),
-        rrb.TimePanel(timeline=TIME_TIMELINE),
-        collapse_panels=False,
-    )
 
 
 # ── the episode ──────────────────────────────────────────────────────────────────────────────────────
@@ -553,7 +496,7 @@ def log_episode(
     audio_decimation: int = 12,
     spectrogram_stride: int = 10,
     spectrogram_window_s: float = 1.0,
-    arrow_scale_s: float = 2.0,
+    arrow_scale_s: float = layout.ARROW_SCALE_S,
     scene: bool = True,
     prediction_stride: int = 1,
     device: str = "cpu",
@@ -571,7 +514,7 @@ def log_episode(
     spectrogram_stride, spectrogram_window_s
         One spectrogram image per microphone every ``stride`` frames, covering the last ``window_s`` seconds.
     arrow_scale_s
-        Slip arrows are the slip velocity times this (2 s: 10 mm/s → 2 cm).
+        Slip arrows are the slip velocity times this (4 s: 2.5 mm/s → 1 cm, 25 mm/s → 10 cm).
     prediction_stride
         Predict every k-th frame only (the estimator costs tens of ms per window on a CPU).
     scene
@@ -581,9 +524,11 @@ def log_episode(
         raise IndexError(f"{ds.root}: episode {episode} out of range: the dataset has {ds.num_episodes} episodes")
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
+    checkpoint_name = None
     if isinstance(estimator, str | Path):
         from vibeact.estimator.model import TactileEstimator
 
+        checkpoint_name = str(estimator)
         estimator = TactileEstimator.from_pretrained(str(estimator))
     cols = ds.episode_columns(episode)
     idx = ds.columns([schema.TIMESTAMP_KEY, schema.FRAME_INDEX_KEY], [episode])
@@ -591,13 +536,11 @@ def log_episode(
     fi = np.asarray(idx[schema.FRAME_INDEX_KEY], dtype=np.int64).reshape(-1)
     indexes = frame_indexes(fi, ts)
     n = len(ts)
-    if send_blueprint:
-        rec.send_blueprint(blueprint(predictions=estimator is not None, audio_window_s=spectrogram_window_s))
+    log_fixed_styles(rec)
 
     # joints
-    log_series_names(rec, {joint_path(s): list(schema.JOINTS) for s in JOINT_SIGNALS})
     for s, key in zip(JOINT_SIGNALS, (schema.STATE_KEY, schema.VELOCITY_KEY, schema.ACTION_KEY), strict=True):
-        send_vector(rec, joint_path(s), cols[key], indexes)
+        send_joints(rec, s, cols[key], indexes)
     seconds["read+joints"] = time.perf_counter() - t0
 
     # audio and spectrograms
@@ -614,18 +557,21 @@ def log_episode(
     db = db_range_of(mel)
     images = spectrogram_images(mel, hop_s, ts[rows] * audio_ep.clock_scale, spectrogram_window_s, db)
     send_spectrograms(rec, images, frame_indexes(fi[rows], ts[rows]), db)
+    mel_cfg = mel_parameters(sr)
+    log_spectrogram_scale(rec, images.shape[2], images.shape[3], mel_cfg["f_min"], mel_cfg["f_max"])
     seconds["spectrograms"] = time.perf_counter() - t1
 
     # labels
+    y_max: dict[str, float] = {}
     if ds.has_labels:
         tac = cols[schema.LABEL_TACTILE_KEY]
         values = {"contact": cols[schema.LABEL_CONTACT_KEY], "onset": cols[schema.LABEL_ONSET_KEY],
                   "slip": cols[schema.LABEL_SLIP_KEY], "slip_magnitude": tac[:, 1::3],
                   "normal_force": cols[schema.LABEL_NORMAL_FORCE_KEY]}
-        names, colors = finger_series_styles(LABELS, LABEL_QUANTITIES, "label")
-        log_series_names(rec, names, colors)
+        log_series_styles(rec, layout.series_styles(LABELS, LABEL_QUANTITIES))
         for q in LABEL_QUANTITIES:
             send_finger_scalars(rec, LABELS, q, values[q], indexes)
+        y_max = {q: float(np.max(values[q], initial=0.0)) for q in ("slip_magnitude", "normal_force")}
 
     # predictions
     if estimator is not None:
@@ -634,9 +580,11 @@ def log_episode(
         pred = predict_episode(estimator, ds, episode, ts[sel], device=device)
         seconds["predictions"] = time.perf_counter() - t1
         log_predictions(rec, pred["tactile"], frame_indexes(fi[sel], ts[sel]), pred["onset_prob"], pred["slip_prob"])
+        y_max["slip_magnitude"] = max(y_max.get("slip_magnitude", 0.0),
+                                      float(np.max(pred["tactile"][:, 1::3], initial=0.0)))
 
     # the clone scene
-    bodies, contact_frames = 0, 0
+    bodies, contact_frames, camera = 0, 0, None
     if scene:
         t1 = time.perf_counter()
         sc, xpos, xquat, contacts = replay_kinematics(ds, episode, cols)
@@ -646,11 +594,66 @@ def log_episode(
         send_contacts(rec, contacts, indexes, arrow_scale_s)
         bodies = len(body_ids)
         contact_frames = sum(1 for c in contacts if any(len(p) for p in c.points))
+        camera = episode_camera(sc.model, xpos, contacts)
         seconds["scene"] = time.perf_counter() - t1
+
+    duration = float(ts[-1] - ts[0]) if n else 0.0
+    facts = [("dataset", f"`{ds.repo_id}` (content version {ds.meta.content_version}, {ds.num_episodes} episodes)"),
+             ("episode", f"{episode}: {n} frames at {ds.fps} Hz, {duration:.2f} s"),
+             ("task", ds.episode_tasks()[episode]),
+             ("objects", ", ".join(ds.objects) or "—"),
+             ("labels", "clone replay labels" if ds.has_labels else "none (an unlabelled dataset)"),
+             ("estimator", _short(checkpoint_name) if checkpoint_name else
+              ("given in memory" if estimator is not None else "none"))]
+    log_info(rec, layout.info_markdown(title=f"{ds.repo_id} · episode {episode}", facts=facts, sample_rate=sr,
+                                       audio_window_s=spectrogram_window_s, audio_decimation=audio_decimation,
+                                       mel=mel_cfg, db_range=db, arrow_scale_s=arrow_scale_s))
+    if send_blueprint:
+        rec.send_blueprint(episode_blueprint(ds.has_labels, estimator is not None, scene, camera, y_max,
+                                             spectrogram_window_s))
     seconds["total"] = time.perf_counter() - t0
     return EpisodeLogReport(episode=episode, frames=n, audio_samples=int(audio.shape[1]), audio_points=points,
                             spectrogram_images=len(rows), bodies=bodies, contact_frames=contact_frames,
                             predictions=estimator is not None, seconds=seconds)
+
+
+def _short(path: str, parts: int = 2) -> str:
+    """The last ``parts`` components of a path (a long unbroken path would widen the text panel)."""
+    p = Path(path)
+    return str(Path(*p.parts[-parts:])) if len(p.parts) > parts else path
+
+
+def episode_blueprint(labels: bool, predictions: bool, scene: bool, camera: layout.Camera | None,
+                      y_max: Mapping[str, float], audio_window_s: float = 1.0):
+    """The blueprint of a logged episode: the plots' tops twice the largest value (the legend's room)."""
+    tops = {q: 2.0 * v for q, v in y_max.items() if v > 0}
+    return blueprint(predictions=predictions, audio_window_s=audio_window_s, labels=labels, scene=scene,
+                     quantities=LABEL_QUANTITIES if labels else PREDICTION_QUANTITIES, camera=camera, y_max=tops)
+
+
+def mel_parameters(sample_rate: int) -> dict[str, float]:
+    """The estimator's log-mel settings that the spectrogram views show (the scale stated in the text panel)."""
+    from vibeact.audio.features import FeatureConfig
+
+    cfg = FeatureConfig(sample_rate=sample_rate)
+    return {"n_mels": cfg.n_mels, "f_min": cfg.f_min, "f_max": cfg.f_max or sample_rate / 2, "n_fft": cfg.n_fft,
+            "hop": cfg.hop_length}
+
+
+def episode_camera(model: mujoco.MjModel, xpos: np.ndarray, contacts: Sequence[FingertipContacts]) -> layout.Camera:
+    """A camera on the hand (its palm over the episode) and what it touches (every contact point)."""
+    palm = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "hand/palm")
+    hand = xpos[:, palm] if palm >= 0 else xpos[:, -1]
+    touched = [p for c in contacts for per in c.points for p in per]
+    pts = np.concatenate([hand, np.asarray(touched).reshape(-1, 3)])
+    base = xpos[0, 1] if model.nbody > 1 else np.zeros(3)
+    return layout.camera_on(pts, base)
+
+
+def log_info(rec, markdown: str) -> None:
+    """The episode text panel (``episode/info``)."""
+    rr = _rr()
+    rec.log(INFO, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
 
 
 def log_predictions(rec, tactile_vec: np.ndarray, indexes: list, onset_prob: np.ndarray | None = None,
@@ -660,8 +663,7 @@ def log_predictions(rec, tactile_vec: np.ndarray, indexes: list, onset_prob: np.
     tactile_vec = np.asarray(tactile_vec, dtype=np.float64).reshape(-1, schema.TACTILE_DIM)
     quantities = list(PREDICTION_QUANTITIES) + (["onset_prob", "slip_prob"] if onset_prob is not None else [])
     if styles:
-        suffix = "estimate" if root == PREDICTIONS else "label"
-        log_series_names(rec, *finger_series_styles(root, quantities, suffix))
+        log_series_styles(rec, layout.series_styles(root, quantities))
     parts = {"slip": tactile_vec[:, 0::3], "slip_magnitude": tactile_vec[:, 1::3], "onset": tactile_vec[:, 2::3]}
     if onset_prob is not None:
         parts["onset_prob"] = onset_prob
@@ -692,20 +694,20 @@ def visualize_episode(
     ds = open_dataset(repo_id, root, revision)
     app = f"vibeact/{repo_id}/episode_{episode}"
     rec = new_recording(app)
-    bp = blueprint(predictions=checkpoint is not None)
+    # no default blueprint here: log_episode sends it, since its camera and plot ranges depend on the episode
     if save is not None:
         save = Path(save)
         save.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(save, default_blueprint=bp)
+        rec.save(save)
     elif serve:
         import rerun as rr
 
-        uri = rec.serve_grpc(grpc_port=grpc_port, default_blueprint=bp)
+        uri = rec.serve_grpc(grpc_port=grpc_port)
         rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=uri)
         print(f"serving: open http://localhost:{web_port} or `rerun {uri}`")
     else:
-        rec.spawn(default_blueprint=bp)
-    report = log_episode(rec, ds, episode, estimator=checkpoint, send_blueprint=False, **kwargs)
+        rec.spawn()
+    report = log_episode(rec, ds, episode, estimator=checkpoint, send_blueprint=True, **kwargs)
     rec.flush()
     if save is not None:
         rec.disconnect()

@@ -24,6 +24,7 @@ import numpy as np
 
 from vibeact import schema
 from vibeact.viz import episode as ev
+from vibeact.viz import layout
 
 
 class LiveLogger:
@@ -55,14 +56,14 @@ class LiveLogger:
         spectrogram_every: int = 10,
         spectrogram_window_s: float = 1.0,
         db_range: tuple[float, float] | None = None,
-        arrow_scale_s: float = 2.0,
+        arrow_scale_s: float = layout.ARROW_SCALE_S,
         send_blueprint: bool = True,
     ) -> None:
         from vibeact.viz.rrd import new_recording
 
         if tactile_root not in (ev.PREDICTIONS, ev.LABELS):
             raise ValueError(f"tactile_root {tactile_root!r}: expected {ev.PREDICTIONS!r} or {ev.LABELS!r}")
-        bp = ev.blueprint(predictions=True, audio_window_s=spectrogram_window_s) if send_blueprint else None
+        bp = self.live_blueprint(tactile_root, scene, spectrogram_window_s) if send_blueprint else None
         self._owns = rec is None
         if rec is None:
             rec = new_recording(application_id)
@@ -92,6 +93,20 @@ class LiveLogger:
         self._reader = None
         self._data = None
         self._styled = False
+        self._scaled = False
+
+    @staticmethod
+    def live_blueprint(tactile_root: str, scene, audio_window_s: float):
+        """The episode layout for what a live run logs: the tactile vector's quantities under
+        ``tactile_root``, the camera on the hand of the scene's initial pose."""
+        camera = None
+        if scene is not None:
+            data = mujoco.MjData(scene.model)
+            mujoco.mj_forward(scene.model, data)
+            camera = ev.episode_camera(scene.model, np.asarray(data.xpos)[None], [])
+        return ev.blueprint(predictions=tactile_root == ev.PREDICTIONS, labels=tactile_root == ev.LABELS,
+                            probabilities=False, scene=scene is not None, quantities=ev.PREDICTION_QUANTITIES,
+                            camera=camera, audio_window_s=audio_window_s)
 
     # -- one step --
 
@@ -117,9 +132,9 @@ class LiveLogger:
         else:
             velocity = np.zeros_like(state)
         self._prev = (t, state)
-        rec.log(ev.joint_path("state"), rr.Scalars(state))
-        rec.log(ev.joint_path("velocity"), rr.Scalars(velocity))
-        rec.log(ev.joint_path("action"), rr.Scalars(action))
+        for signal, values in (("state", state), ("velocity", velocity), ("action", action)):
+            for part, cols in ev.JOINT_PARTS.items():
+                rec.log(ev.joint_path(signal, part), rr.Scalars(values[cols]))
 
         z = np.asarray(tactile, dtype=np.float64).reshape(schema.TACTILE_DIM)
         parts = {"slip": z[0::3], "slip_magnitude": z[1::3], "onset": z[2::3]}
@@ -148,10 +163,18 @@ class LiveLogger:
     # -- parts --
 
     def _style(self) -> None:
-        ev.log_series_names(self.rec, {ev.joint_path(s): list(schema.JOINTS) for s in ev.JOINT_SIGNALS})
-        suffix = "estimate" if self.tactile_root == ev.PREDICTIONS else "sim"
-        ev.log_series_names(self.rec, *ev.finger_series_styles(self.tactile_root, ev.PREDICTION_QUANTITIES, suffix))
+        ev.log_fixed_styles(self.rec)
+        ev.log_series_styles(self.rec, layout.series_styles(self.tactile_root, ev.PREDICTION_QUANTITIES))
+        self._log_info()
         self._styled = True
+
+    def _log_info(self) -> None:
+        source = "the estimator (predictions/)" if self.tactile_root == ev.PREDICTIONS else "the simulator (labels/)"
+        ev.log_info(self.rec, layout.info_markdown(
+            title="live run", facts=[("tactile vector", f"from {source}"), ("time", "seconds since the run started")],
+            sample_rate=self.sample_rate, audio_window_s=self.spectrogram_window_s,
+            audio_decimation=self.audio_decimation, mel=ev.mel_parameters(self.sample_rate), db_range=self.db_range,
+            arrow_scale_s=self.arrow_scale_s))
 
     def _audio(self, t: float, block: np.ndarray) -> None:
         if block.ndim != 2 or block.shape[0] != schema.NUM_MICROPHONES:
@@ -174,10 +197,15 @@ class LiveLogger:
             if self.db_range is None:
                 valid = mel[:, -max(1, int(self._audio_seen / (hop_s * self.sample_rate))):]
                 self.db_range = ev.db_range_of(valid)
+                self._log_info()  # now with the colour scale
             end_s = self._ring.shape[1] / self.sample_rate
             img = ev.spectrogram_images(mel, hop_s, np.array([end_s]), self.spectrogram_window_s, self.db_range)[0]
             fmt = rr.components.ImageFormat(width=img.shape[2], height=img.shape[1], color_model="L",
                                             channel_datatype="U8")
+            if not self._scaled:
+                mel_cfg = ev.mel_parameters(self.sample_rate)
+                ev.log_spectrogram_scale(self.rec, img.shape[1], img.shape[2], mel_cfg["f_min"], mel_cfg["f_max"])
+                self._scaled = True
             for ch, mic in enumerate(schema.MICROPHONES):
                 self.rec.log(ev.spectrogram_path(mic), rr.DepthImage.from_fields(
                     buffer=img[ch].tobytes(), format=fmt, colormap=rr.components.Colormap.Inferno,
@@ -186,7 +214,8 @@ class LiveLogger:
     def _scene(self, state: np.ndarray, data) -> None:
         model = self.scene.model
         if self._bodies is None:
-            tips = {int(g): ev.FINGER_COLORS[f] + (255,) for f in schema.FINGERS for g in self.scene.fingertip_geoms[f]}
+            tips = {int(g): layout.FINGER_COLORS[f] + (255,) for f in schema.FINGERS
+                    for g in self.scene.fingertip_geoms[f]}
             self._bodies = ev.log_scene_geometry(self.rec, model, tips)
             self._reader = ev.ContactReader.of_scene(self.scene)
         if data is None:  # forward kinematics of the joint state; objects stay where the model has them
