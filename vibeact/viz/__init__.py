@@ -1,9 +1,11 @@
 """rerun visualisation of dataset episodes, clone replays and live runs (one entity layout for all).
 
-``episode`` (log a dataset episode: audio, spectrograms, labels, predictions, joints, the 3D clone scene, and
-the default blueprint), ``live`` (:class:`LiveLogger` for a running deployment), ``rrd`` (save to and read
-back ``.rrd`` files with rerun's own API). The names below are imported lazily, so importing ``vibeact.viz``
-pulls in neither rerun nor torch.
+``paths`` (the entity layout), ``layout`` (the default blueprint, series styles, the episode text panel),
+``episode`` (log a dataset episode: audio, spectrograms, labels, predictions, joints, the 3D clone scene),
+``live`` (:class:`LiveLogger` for a running deployment), ``rrd`` (save to and read back ``.rrd`` files with
+rerun's own API), ``viewcheck`` (where views land on a screenshot and whether they show data, for
+``make viewer-check``); ``docs/viewer.md`` describes the view. The names below are imported lazily, so
+importing ``vibeact.viz`` pulls in neither rerun nor torch.
 """
 
 from __future__ import annotations
