@@ -319,7 +319,7 @@ def small_png(png: bytes, width: int = 1280) -> bytes:
     img = Image.open(io.BytesIO(png)).convert("RGB")
     img = img.resize((width, round(img.height * width / img.width)), Image.LANCZOS)
     buf = io.BytesIO()
-    img.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(buf, format="PNG", optimize=True)
+    img.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(buf, format="PNG", optimize=True)
     return buf.getvalue()
 
 
