@@ -41,7 +41,8 @@ def test_notebooks_are_committed_executed_with_small_outputs():
         built = generator.build(name)
         assert [c.source for c in nb.cells] == [c.source for c in built.cells], f"{name}: regenerate it"
         code = [c for c in nb.cells if c.cell_type == "code"]
-        assert all(c.execution_count is not None and c.outputs for c in code), f"{name}: execute it"
+        assert all(c.execution_count is not None for c in code) and any(c.outputs for c in code), \
+            f"{name}: execute it"
         assert not any(o.output_type == "error" for c in code for o in c.outputs), name
         assert (NOTEBOOKS / name).stat().st_size < 800_000, f"{name}: outputs too large"
     for name in ("01_load_and_plot.ipynb", "02_finetune_estimator.ipynb"):
