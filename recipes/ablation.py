@@ -27,6 +27,7 @@ from pathlib import Path
 import draccus
 import numpy as np
 
+from vibeact import schema
 from vibeact.data.training import split_episodes
 from vibeact.estimator.model import TactileEstimator
 from vibeact.estimator.train import (
@@ -39,6 +40,7 @@ from vibeact.estimator.train import (
     resolve_device,
     train,
 )
+from vibeact.metrics import UNDEFINED, FingerScores, fmt, summarize
 
 ROWS = ("PT", "JT", "ST IE+IH", "ST SE+SH", "ST SE+IH")
 
@@ -125,18 +127,42 @@ def main(argv: list[str] | None = None):
     ev0 = results[ROWS[0]]
     print(f"scored on {ds.repo_id} held-out episodes {episodes}: {ev0.frames} frames"
           + (f" (every {ev0.frame_stride}th)" if ev0.frame_stride > 1 else "")
-          + "; means over fingers; onset F1 ±1 frame; MAE over reference-slipping frames\n")
-    head = (f"{'row':<10} | {'onset F1':>8} {'slip F1':>8} {'MAE mm/s':>9} | {'onset F1':>8} {'slip F1':>8} "
-            f"{'MAE mm/s':>9}")
-    print(f"{'':<10} | {'vs labels':^27} | {'vs world truth':^27}")
-    print(head + "\n" + "-" * len(head))
-    for row in ROWS:
-        ev = results[row]
-        lab = Evaluation.means(ev.labels)
-        tru = Evaluation.means(ev.truth) if ev.truth is not None else dict.fromkeys(lab, float("nan"))
-        print(f"{row:<10} | {lab['onset_f1']:8.3f} {lab['slip_f1']:8.3f} {lab['slip_mae_mm_s']:9.2f} | "
-              f"{tru['onset_f1']:8.3f} {tru['slip_f1']:8.3f} {tru['slip_mae_mm_s']:9.2f}")
+          + "; onset F1 ±1 frame; MAE over reference-slipping frames")
+    print(table(results))
     return results
+
+
+def support_line(name: str, scores: list[FingerScores]) -> str:
+    """The per-finger support of one reference: onset events and slipping frames."""
+    return (f"support {name}: onset events " + ", ".join(f"{f} {s.onset_events}" for f, s in
+                                                         zip(schema.FINGERS, scores, strict=True))
+            + "; slipping frames " + ", ".join(f"{f} {s.slipping_frames}" for f, s in
+                                              zip(schema.FINGERS, scores, strict=True)))
+
+
+def table(results: dict[str, Evaluation]) -> str:
+    """One line per row: pooled F1s, the means over defined fingers (with their count) and the pooled MAE,
+    against the labels and the world truth; the support per finger above it."""
+    first = next(iter(results.values()))
+    lines = [support_line("vs labels", first.labels)]
+    if first.truth is not None:
+        lines.append(support_line("vs world truth", first.truth))
+    cols = f"{'onset pooled':>12} {'mean (n)':>10} {'slip pooled':>11} {'mean (n)':>10} {'MAE mm/s':>9}"
+    lines += [f"{'':<10} | {'vs labels':^56} | {'vs world truth':^56}", f"{'row':<10} | {cols} | {cols}"]
+    lines.append("-" * len(lines[-1]))
+
+    def cells(scores: list[FingerScores] | None) -> str:
+        if scores is None:
+            return f"{UNDEFINED:>12} {UNDEFINED:>10} {UNDEFINED:>11} {UNDEFINED:>10} {UNDEFINED:>9}"
+        m = summarize(scores)
+        return (f"{fmt(m.onset_f1_pooled, 12)} {fmt(m.onset_f1, 6)} ({m.onset_fingers}) "
+                f"{fmt(m.slip_f1_pooled, 11)} {fmt(m.slip_f1, 6)} ({m.slip_fingers}) "
+                f"{fmt(m.slip_mae_pooled_mm_s, 9, 2)}")
+
+    for row, ev in results.items():
+        lines.append(f"{row:<10} | {cells(ev.labels)} | {cells(ev.truth)}")
+    lines.append(f"(n) = fingers with a defined score; {UNDEFINED} = nothing to find and nothing found")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

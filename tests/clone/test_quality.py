@@ -43,7 +43,8 @@ def test_label_quality_scores_known_cases(tmp_path, shift, expected):
     assert q.fingers[0].onset_f1 == pytest.approx(expected)  # ±1 frame tolerance
     assert q.fingers[0].slip_f1 == 1.0
     assert q.fingers[0].slip_mae_mm_s == pytest.approx(1.0, abs=1e-3)
-    assert q.fingers[1].onset_f1 == 1.0 and q.fingers[1].slipping_frames == 0  # nothing to find, nothing found
+    # nothing to find, nothing found: undefined (NaN, printed '–'), never a perfect 1.0
+    assert np.isnan(q.fingers[1].onset_f1) and q.fingers[1].slipping_frames == 0
     assert q.contact_f1[0] == 1.0
     assert "onset F1" in q.table()
 

@@ -13,6 +13,8 @@ from safetensors.torch import load_file
 
 from vibeact import schema
 from vibeact.data.dataset import open_dataset
+from vibeact.errors import VibeactDataError
+from vibeact.estimator import train as train_module
 from vibeact.estimator.model import TactileEstimator
 from vibeact.estimator.train import (
     OPTIMIZER_FILE,
@@ -23,7 +25,9 @@ from vibeact.estimator.train import (
     evaluate,
     evaluate_all,
     quick,
+    require_validation_events,
     train,
+    validation_support,
 )
 
 REPO_ID = "test/train"
@@ -112,6 +116,32 @@ def test_joint_trains_on_both_datasets(labelled, tmp_path):
                finetune_dataset=DatasetConfig(REPO_ID, str(labelled)))
     one = tiny(labelled, tmp_path / "one", epochs=1)
     assert train(cfg).train_frames_per_epoch == 2 * train(one).train_frames_per_epoch
+
+
+def test_training_refuses_a_validation_split_without_events(labelled, tmp_path, monkeypatch):
+    ds = open_dataset(REPO_ID, labelled)
+    val = [2]
+    onsets, slipping = validation_support(ds, val, 1)
+    # a naive count over the label columns: rising edges of every finger's onset pulses, slipping frames
+    c = ds.columns([schema.LABEL_ONSET_KEY, schema.LABEL_SLIP_KEY], val)
+    on = c[schema.LABEL_ONSET_KEY] > 0.5
+    assert onsets == int(on[0].sum() + (on[1:] & ~on[:-1]).sum()) > 0
+    assert slipping == int((c[schema.LABEL_SLIP_KEY] > 0.5).sum()) > 0
+
+    class Quiet:  # a validation episode in which no finger ever touches anything
+        root = "quiet/dataset"
+
+        def columns(self, keys, episodes):
+            return {k: np.zeros((50, schema.NUM_FINGERS)) for k in keys}
+
+    with pytest.raises(VibeactDataError, match="quiet/dataset.*hold no onset event and no slipping frame"):
+        require_validation_events(Quiet(), [0])
+    require_validation_events(Quiet(), [])  # no validation split at all: nothing to refuse (best = last)
+    # train() asks before it trains: nothing is written
+    monkeypatch.setattr(train_module, "validation_support", lambda *a: (0, 0))
+    with pytest.raises(VibeactDataError, match="hold no onset event"):
+        train(tiny(labelled, tmp_path / "run"))
+    assert not (tmp_path / "run" / "best").exists() and not (tmp_path / "run" / "last").exists()
 
 
 def test_evaluate_scores_labels_and_truth(labelled, tmp_path):

@@ -15,7 +15,7 @@ import numpy as np
 from vibeact import schema, tactile
 from vibeact.data.dataset import VibeactDataset
 from vibeact.errors import VibeactDataError
-from vibeact.metrics import FingerScores, f1, frame_counts, score_table
+from vibeact.metrics import FingerScores, f1, fmt, frame_counts, score_table
 
 
 @dataclass
@@ -30,7 +30,7 @@ class LabelQuality:
     def table(self) -> str:
         text = score_table(self.fingers, f"labels vs world truth ({self.frames} frames; onset F1 with "
                                          f"±{self.tolerance}-frame tolerance; slip MAE over truly slipping frames)")
-        contact = "  ".join(f"{f} {c:.3f}" for f, c in zip(schema.FINGERS, self.contact_f1, strict=True))
+        contact = "  ".join(f"{f} {fmt(c)}" for f, c in zip(schema.FINGERS, self.contact_f1, strict=True))
         return f"{text}\ncontact F1: {contact}"
 
 

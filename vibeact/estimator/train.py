@@ -26,7 +26,11 @@ Normalisation
 
 Checkpoints (``output_dir``)
     ``best/``  ``save_pretrained`` of the epoch with the highest validation score
-               ``mean onset F1 + mean slip F1`` (vs labels, per finger means; ties: the earlier epoch)
+               :func:`vibeact.metrics.selection_score` (pooled onset F1 + pooled slip F1 vs labels, which a
+               constant predictor cannot win; ties: the lower validation loss, then the earlier epoch). The
+               validation frames must hold onset events or slipping frames; a run whose validation split
+               holds none is refused before it trains. Without a validation split (``val_fraction=0``) the
+               last epoch is the best.
     ``last/``  ``save_pretrained`` of the last finished epoch, plus ``training_state.json`` (epoch, step,
                scheduler state, optimizer hyper-parameters, history, best score) and
                ``optimizer.safetensors`` (the AdamW moments). No pickle anywhere: ``resume=True`` reads
@@ -58,7 +62,7 @@ from vibeact.data.training import AudioWindowDataset, split_episodes
 from vibeact.errors import VibeactDataError
 from vibeact.estimator.losses import TactileLoss
 from vibeact.estimator.model import VARIANTS, TactileEstimator
-from vibeact.metrics import FingerScores, score_table
+from vibeact.metrics import FingerScores, fmt, rising_edges, score_table, selection_score, summarize
 
 STAGES = ("pretrain", "finetune", "joint")
 #: The paper's learning rates per stage.
@@ -139,15 +143,20 @@ class TrainReport:
     samples_per_s: float
 
     def table(self) -> str:
-        head = f"{'epoch':>5} {'lr':>9} {'train loss':>10} {'val loss':>9} {'onset F1':>9} {'slip F1':>8} " \
-               f"{'MAE mm/s':>9} {'samples/s':>9}"
+        head = (f"{'epoch':>5} {'lr':>9} {'train loss':>10} {'val loss':>9} {'onset F1':>9} {'slip F1':>8} "
+                f"{'MAE mm/s':>9} {'score':>6} {'samples/s':>9}")
         rows = [head, "-" * len(head)]
         for h in self.history:
-            val = (f"{h['val_loss']:9.4f} {h['onset_f1']:9.3f} {h['slip_f1']:8.3f} {h['slip_mae_mm_s']:9.2f}"
-                   if "val_loss" in h else f"{'':>9} {'':>9} {'':>8} {'':>9}")
+            val = (f"{h['val_loss']:9.4f} {fmt(h['onset_f1_pooled'], 9)} {fmt(h['slip_f1_pooled'], 8)} "
+                   f"{fmt(h['slip_mae_pooled_mm_s'], 9, 2)} {fmt(h['score'], 6)}"
+                   if "val_loss" in h else f"{'':>9} {'':>9} {'':>8} {'':>9} {'':>6}")
             rows.append(f"{h['epoch']:>5} {h['lr']:9.2e} {h['train_loss']:10.4f} {val} {h['samples_per_s']:9.1f}")
-        rows.append(f"best epoch {self.best_epoch} (score {self.best_score:.3f} = mean onset F1 + mean slip F1); "
-                    f"{self.train_frames_per_epoch} training frames/epoch, {self.val_frames} validation frames")
+        support = next((h for h in self.history if "onset_events" in h), None)
+        rows.append("validation scores vs labels, pooled over fingers"
+                    + (f" (support: {support['onset_events']} onset events, {support['slipping_frames']} slipping "
+                       "frames)" if support else ""))
+        rows.append(f"best epoch {self.best_epoch} (score {fmt(self.best_score)} = pooled onset F1 + pooled slip "
+                    f"F1); {self.train_frames_per_epoch} training frames/epoch, {self.val_frames} validation frames")
         return "\n".join(rows)
 
 
@@ -246,15 +255,12 @@ class Evaluation:
 
     @staticmethod
     def means(scores: list[FingerScores]) -> dict[str, float]:
-        mae = [s.slip_mae_mm_s for s in scores if s.slipping_frames]
-        return {"onset_f1": float(np.mean([s.onset_f1 for s in scores])),
-                "slip_f1": float(np.mean([s.slip_f1 for s in scores])),
-                "slip_mae_mm_s": float(np.mean(mae)) if mae else float("nan")}
+        """:func:`vibeact.metrics.summarize` as a dict (means over defined fingers, pooled scores, support)."""
+        return summarize(scores).as_dict()
 
     def score(self) -> float:
-        """The checkpoint-selection score: mean onset F1 + mean slip F1 vs labels."""
-        m = self.means(self.labels)
-        return m["onset_f1"] + m["slip_f1"]
+        """The checkpoint-selection score vs labels (:func:`vibeact.metrics.selection_score`)."""
+        return selection_score(self.labels)
 
     def table(self, title: str = "") -> str:
         what = f"{self.frames} frames" + (f", every {self.frame_stride}th frame" if self.frame_stride > 1 else "")
@@ -388,6 +394,31 @@ def load_training_state(folder: Path, optimizer: torch.optim.Optimizer, schedule
 # ── training ───────────────────────────────────────────────────────────────────────────────────────────
 
 
+def validation_support(ds: VibeactDataset, episodes: Sequence[int], frame_stride: int = 1) -> tuple[int, int]:
+    """(onset events, slipping frames) of the labels on the frames validation scores (every
+    ``frame_stride``-th frame of each episode, as :func:`evaluate_all` takes them), all fingers."""
+    onsets = slipping = 0
+    step = max(1, frame_stride)
+    for ep in episodes:
+        c = ds.columns([schema.LABEL_ONSET_KEY, schema.LABEL_SLIP_KEY], [ep])
+        onset, slip = c[schema.LABEL_ONSET_KEY][::step] > 0.5, c[schema.LABEL_SLIP_KEY][::step] > 0.5
+        onsets += sum(len(rising_edges(onset[:, f])) for f in range(onset.shape[1]))
+        slipping += int(slip.sum())
+    return onsets, slipping
+
+
+def require_validation_events(ds: VibeactDataset, episodes: Sequence[int], frame_stride: int = 1) -> None:
+    """Refuse a validation split whose scored frames hold no onset event and no slipping frame: every
+    checkpoint would score the same and a model that predicts nothing could be kept."""
+    if episodes and validation_support(ds, episodes, frame_stride) == (0, 0):
+        raise VibeactDataError(
+            f"the validation episodes {list(episodes)} hold no onset event and no slipping frame"
+            + (f" on every {frame_stride}th frame" if frame_stride > 1 else ""), file=ds.root,
+            field=f"{schema.LABEL_ONSET_KEY}, {schema.LABEL_SLIP_KEY}",
+            expected="validation frames with contact events to choose a checkpoint on (raise val_fraction, "
+                     "lower val_frame_stride, or record more contact)", found="none")
+
+
 def _fit_stats(sources: list[_Source], cfg: TrainConfig) -> FeatureStats:
     rng = np.random.default_rng([cfg.seed, 10_000])
     order = [(s, int(i)) for s, src in enumerate(sources) for i in range(len(src.windows))]
@@ -395,6 +426,14 @@ def _fit_stats(sources: list[_Source], cfg: TrainConfig) -> FeatureStats:
     chosen = [order[i] for i in sorted(pick)]
     return compute_feature_stats(_batches(sources, chosen, cfg.batch_size), progress=cfg.progress,
                                  max_batches=None)
+
+
+def better(score: float, loss: float, best_score: float, best_loss: float) -> bool:
+    """Whether a validation result beats the best so far: a higher selection score, or the same score at a
+    lower validation loss (the earlier epoch wins a full tie)."""
+    if math.isnan(score):
+        return False
+    return score > best_score or (score == best_score and loss < best_loss)
 
 
 def train(cfg: TrainConfig) -> TrainReport:
@@ -421,6 +460,7 @@ def train(cfg: TrainConfig) -> TrainReport:
     sources = [_Source(ds, tr, LABEL_SAMPLE_KEYS) for ds, (tr, _) in zip(datasets, splits, strict=True)]
     # validation: the last dataset's held-out episodes (the fine-tune set in joint training)
     val_ds, val_eps = datasets[-1], splits[-1][1]
+    require_validation_events(val_ds, val_eps, cfg.val_frame_stride)
 
     # model
     resuming = cfg.resume and (last_dir / STATE_FILE).exists()
@@ -444,11 +484,12 @@ def train(cfg: TrainConfig) -> TrainReport:
     optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: cosine_factor(step, total_steps))
     loss_fn = TactileLoss()
-    start_epoch, history, best_score, best_epoch = 0, [], -math.inf, -1
+    start_epoch, history, best_score, best_epoch, best_loss = 0, [], -math.inf, -1, math.inf
     if resuming:
         st = load_training_state(last_dir, optimizer, scheduler)
         start_epoch, history = int(st["epoch"]), list(st["history"])
         best_score, best_epoch = float(st["best_score"]), int(st["best_epoch"])
+        best_loss = float(st.get("best_val_loss", math.inf))
 
     from tqdm.auto import tqdm
 
@@ -483,8 +524,8 @@ def train(cfg: TrainConfig) -> TrainReport:
             row.update({"val_loss": ev.loss, **ev.means(ev.labels), "score": ev.score()})
             if ev.truth is not None:
                 row.update({f"truth_{k}": v for k, v in ev.means(ev.truth).items()})
-            if ev.score() > best_score or best_epoch < 0:
-                best_score, best_epoch = ev.score(), epoch + 1
+            if better(ev.score(), ev.loss, best_score, best_loss) or best_epoch < 0:
+                best_score, best_epoch, best_loss = ev.score(), epoch + 1, ev.loss
                 model.save_pretrained(best_dir)
         elif not val_eps:
             best_epoch, best_score = epoch + 1, float("nan")  # no validation split: best = last
@@ -493,13 +534,13 @@ def train(cfg: TrainConfig) -> TrainReport:
         if cfg.progress:
             msg = f"epoch {epoch + 1}: train loss {row['train_loss']:.4f}"
             if "val_loss" in row:
-                msg += (f", val loss {row['val_loss']:.4f}, onset F1 {row['onset_f1']:.3f}, slip F1 "
-                        f"{row['slip_f1']:.3f}, MAE {row['slip_mae_mm_s']:.2f} mm/s")
+                msg += (f", val loss {row['val_loss']:.4f}, pooled onset F1 {fmt(row['onset_f1_pooled'])}, slip F1 "
+                        f"{fmt(row['slip_f1_pooled'])}, MAE {fmt(row['slip_mae_pooled_mm_s'], digits=2)} mm/s")
             tqdm.write(msg)
         model.save_pretrained(last_dir)
         save_training_state(last_dir, optimizer, scheduler, {
             "epoch": epoch + 1, "step": int(scheduler.last_epoch), "stage": cfg.stage, "history": history,
-            "best_score": best_score, "best_epoch": best_epoch, "config": asdict(cfg)})
+            "best_score": best_score, "best_epoch": best_epoch, "best_val_loss": best_loss, "config": asdict(cfg)})
     return TrainReport(out, best_dir, last_dir, len(history), best_epoch, best_score, history,
                        len(_epoch_order(sources, cfg, 0)), val_frames,
                        samples_done / train_seconds if train_seconds else float("nan"))
