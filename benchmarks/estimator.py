@@ -147,12 +147,9 @@ def fold_bn_model(model: TactileEstimator) -> TactileEstimator:
 
     m = copy.deepcopy(model).eval()
     for enc in m.encoders:
-        for block in enc.conv:
+        for block in [*enc.conv, *enc.temporal]:  # (conv, BN, ReLU, [pool,] dropout) each
             block[0] = fuse_conv_bn_eval(block[0], block[1])
             block[1] = torch.nn.Identity()
-        for j in range(0, len(enc.temporal), 3):
-            enc.temporal[j] = fuse_conv_bn_eval(enc.temporal[j], enc.temporal[j + 1])
-            enc.temporal[j + 1] = torch.nn.Identity()
     return m
 
 

@@ -6,7 +6,7 @@
         --finetune_dataset.repo_id=vibeact/vibeact_synth_moving \
         --finetune_dataset.root=outputs/demo/vibeact_synth_moving_labelled --quick=true
 
-Rows (every row is scored on the held-out episodes of the fine-tune set):
+Rows (every row is scored on the same held-out **test** episodes of the fine-tune set):
 
     PT        pretrain only (IE+IH), on the pretraining set
     JT        joint training (IE+IH) on both sets
@@ -14,7 +14,12 @@ Rows (every row is scored on the held-out episodes of the fine-tune set):
     ST SE+SH  the same with one shared encoder and shared heads
     ST SE+IH  the same with one shared encoder and independent heads
 
-Defaults are the paper's budget (100 epochs per stage, 3e-4 / 3e-5, all frames); ``--quick=true`` is a
+Episodes: ``--test_fraction`` of the fine-tune set's episodes (drawn once with ``--test_seed``) are the test
+episodes; no run trains or validates on them. Each run picks its checkpoint on its own validation episodes
+(``--val_fraction`` of what remains of its training set, drawn with the run's seed). Every row is trained once
+per seed of ``--seeds`` and the table gives mean ± sample std over the seeds.
+
+Defaults are the paper's budget (100 epochs per stage, 3e-4 / 3e-5, all frames, 3 seeds); ``--quick=true`` is a
 minute-scale smoke run whose numbers say nothing about the method. The budget is printed with the table.
 """
 
@@ -29,12 +34,14 @@ import numpy as np
 
 from vibeact import schema
 from vibeact.data.training import split_episodes
+from vibeact.errors import VibeactDataError
 from vibeact.estimator.model import TactileEstimator
 from vibeact.estimator.train import (
     DEFAULT_LR,
     DatasetConfig,
     Evaluation,
     TrainConfig,
+    TrainReport,
     evaluate_all,
     open_config_dataset,
     resolve_device,
@@ -56,13 +63,18 @@ class AblationConfig:
     frames_per_episode: int | None = None
     frame_stride: int = 1
     val_frame_stride: int = 1
-    #: frame stride of the final scoring on the fine-tune set's held-out episodes
+    #: frame stride of the final scoring on the fine-tune set's test episodes
     eval_frame_stride: int = 1
     stats_windows: int = 2048
+    #: fine-tune set episodes held out as the test episodes (drawn once with test_seed)
+    test_fraction: float = 0.2
+    test_seed: int = 0
+    #: validation episodes (checkpoint selection) per run, out of its training set's remaining episodes
     val_fraction: float = 0.2
+    #: every row is trained once per seed; the table gives mean ± std over them
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     output_dir: str = "outputs/estimator/ablation"
     device: str = "auto"
-    seed: int = 0
     progress: bool = True
     #: minute-scale preset: 1 epoch per stage, 12 frames per episode, batch 16, every 10th frame scored
     quick: bool = False
@@ -72,96 +84,154 @@ QUICK = {"epochs": 1, "frames_per_episode": 12, "batch_size": 16, "stats_windows
          "eval_frame_stride": 10}
 
 
-def stage(cfg: AblationConfig, name: str, **kw) -> TrainConfig:
-    """One training run of the ablation, sharing its budget."""
+@dataclass
+class AblationResult:
+    """Every row's evaluations on the test episodes, one per seed, and the training reports."""
+
+    test_episodes: list[int]
+    seeds: list[int]
+    rows: dict[str, list[Evaluation]]
+    reports: dict[int, dict[str, TrainReport]]
+
+
+def stage(cfg: AblationConfig, seed: int, name: str, test: list[int], **kw) -> TrainConfig:
+    """One training run of the ablation, sharing its budget; the test episodes held out."""
     return TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, frames_per_episode=cfg.frames_per_episode,
                        frame_stride=cfg.frame_stride, val_frame_stride=cfg.val_frame_stride,
                        stats_windows=cfg.stats_windows, val_fraction=cfg.val_fraction, device=cfg.device,
-                       seed=cfg.seed, progress=cfg.progress, output_dir=str(Path(cfg.output_dir) / name),
-                       audio_cache_dir=str(Path(cfg.output_dir) / "audio_cache"), **kw)
+                       seed=seed, progress=cfg.progress, output_dir=str(Path(cfg.output_dir) / f"seed{seed}" / name),
+                       audio_cache_dir=str(Path(cfg.output_dir) / "audio_cache"),
+                       test_dataset=copy.copy(cfg.finetune_dataset), test_episodes=list(test), **kw)
 
 
-def main(argv: list[str] | None = None):
+def train_rows(cfg: AblationConfig, seed: int, test: list[int]) -> tuple[dict[str, Path], dict[str, TrainReport]]:
+    """The seven training runs of one seed (PT doubles as the pretraining stage of ST IE+IH)."""
+    pre, fin = cfg.pretrain_dataset, cfg.finetune_dataset
+    runs: dict[str, Path] = {}
+    reports: dict[str, TrainReport] = {}
+    for variant, tag in (("ie_ih", "IE+IH"), ("se_sh", "SE+SH"), ("se_ih", "SE+IH")):
+        r = train(stage(cfg, seed, f"pretrain_{variant}", test, stage="pretrain", dataset=pre, variant=variant,
+                        lr=cfg.pretrain_lr))
+        reports[f"pretrain {tag}"] = r
+        if variant == "ie_ih":
+            runs["PT"] = r.best_dir
+        r = train(stage(cfg, seed, f"finetune_{variant}", test, stage="finetune", dataset=fin,
+                        init_from=str(r.best_dir), lr=cfg.finetune_lr))
+        reports[f"finetune {tag}"] = r
+        runs[f"ST {tag}"] = r.best_dir
+    r = train(stage(cfg, seed, "joint_ie_ih", test, stage="joint", dataset=pre, finetune_dataset=copy.copy(fin),
+                    variant="ie_ih", lr=cfg.pretrain_lr))
+    reports["joint IE+IH"] = r
+    runs["JT"] = r.best_dir
+    return runs, reports
+
+
+def main(argv: list[str] | None = None) -> AblationResult:
     cfg = draccus.parse(AblationConfig, args=argv)
     if cfg.quick:
         defaults = AblationConfig()
         for k, v in QUICK.items():
             if getattr(cfg, k) == getattr(defaults, k):
                 setattr(cfg, k, v)
-    pre, fin = cfg.pretrain_dataset, cfg.finetune_dataset
-
-    # 1. the training runs (PT doubles as the pretraining stage of ST IE+IH)
-    runs: dict[str, Path] = {}
-    reports = {}
-    for variant, tag in (("ie_ih", "IE+IH"), ("se_sh", "SE+SH"), ("se_ih", "SE+IH")):
-        r = train(stage(cfg, f"pretrain_{variant}", stage="pretrain", dataset=pre, variant=variant, lr=cfg.pretrain_lr))
-        reports[f"pretrain {tag}"] = r
-        if variant == "ie_ih":
-            runs["PT"] = r.best_dir
-        r = train(stage(cfg, f"finetune_{variant}", stage="finetune", dataset=fin, init_from=str(r.best_dir),
-                        lr=cfg.finetune_lr))
-        reports[f"finetune {tag}"] = r
-        runs[f"ST {tag}"] = r.best_dir
-    r = train(stage(cfg, "joint_ie_ih", stage="joint", dataset=pre, finetune_dataset=copy.copy(fin),
-                    variant="ie_ih", lr=cfg.pretrain_lr))
-    reports["joint IE+IH"] = r
-    runs["JT"] = r.best_dir
-
-    # 2. score every row on the fine-tune set's held-out episodes
-    ds = open_config_dataset(fin, Path(cfg.output_dir) / "audio_cache")
-    episodes = split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed)[1]
+    if not cfg.seeds:
+        raise ValueError("--seeds: give at least one seed")
+    ds = open_config_dataset(cfg.finetune_dataset, Path(cfg.output_dir) / "audio_cache")
+    test = split_episodes(ds.num_episodes, cfg.test_fraction, cfg.test_seed)[1]
+    if not test or ds.num_episodes - len(test) < 2:
+        raise VibeactDataError("too few episodes for test, validation and training episodes", file=ds.root,
+                               field="episodes", expected="at least 3 episodes and test_fraction > 0",
+                               found=f"{ds.num_episodes} episodes, test_fraction {cfg.test_fraction}")
     device = resolve_device(cfg.device)
-    results: dict[str, Evaluation] = {}
-    for row in ROWS:
-        model = TactileEstimator.from_pretrained(str(runs[row])).to(device)
-        results[row] = evaluate_all(model, ds, episodes, frame_stride=cfg.eval_frame_stride,
-                                    batch_size=cfg.batch_size, device=device, progress=cfg.progress)
+    rows: dict[str, list[Evaluation]] = {row: [] for row in ROWS}
+    reports: dict[int, dict[str, TrainReport]] = {}
+    for seed in cfg.seeds:
+        runs, reports[seed] = train_rows(cfg, seed, test)
+        for row in ROWS:
+            model = TactileEstimator.from_pretrained(str(runs[row])).to(device)
+            rows[row].append(evaluate_all(model, ds, test, frame_stride=cfg.eval_frame_stride,
+                                          batch_size=cfg.batch_size, device=device, progress=cfg.progress))
+    result = AblationResult(test, list(cfg.seeds), rows, reports)
 
-    # 3. the table, with the budget
-    frames = {k: r.train_frames_per_epoch for k, r in reports.items()}
-    speed = np.nanmean([r.samples_per_s for r in reports.values()])
+    every = [r for per_seed in reports.values() for r in per_seed.values()]
+    frames = {k: r.train_frames_per_epoch for k, r in reports[cfg.seeds[0]].items()}
+    speed = np.nanmean([r.samples_per_s for r in every])
     print(f"\nTable 1 (budget: {cfg.epochs} epoch(s) per stage, lr {cfg.pretrain_lr:g} / {cfg.finetune_lr:g}, "
           f"batch {cfg.batch_size}, frames/episode {cfg.frames_per_episode or 'all'}, stride {cfg.frame_stride}; "
           f"training frames per epoch: " + ", ".join(f"{k} {v}" for k, v in frames.items()) +
-          f"; {speed:.1f} training samples/s)")
-    ev0 = results[ROWS[0]]
-    print(f"scored on {ds.repo_id} held-out episodes {episodes}: {ev0.frames} frames"
+          f"; {speed:.1f} training samples/s; seeds {list(cfg.seeds)})")
+    ev0 = rows[ROWS[0]][0]
+    val = sorted({e for r in every for e in r.val_episodes})
+    print(f"scored on {ds.repo_id} test episodes {test} (never trained or validated on; validation episodes "
+          f"used for checkpoint selection: {val}): {ev0.frames} frames"
           + (f" (every {ev0.frame_stride}th)" if ev0.frame_stride > 1 else "")
           + "; onset F1 ±1 frame; MAE over reference-slipping frames")
-    print(table(results))
-    return results
+    print(table(rows))
+    return result
 
 
 def support_line(name: str, scores: list[FingerScores]) -> str:
     """The per-finger support of one reference: onset events and slipping frames."""
-    return (f"support {name}: onset events " + ", ".join(f"{f} {s.onset_events}" for f, s in
-                                                         zip(schema.FINGERS, scores, strict=True))
-            + "; slipping frames " + ", ".join(f"{f} {s.slipping_frames}" for f, s in
-                                              zip(schema.FINGERS, scores, strict=True)))
+    pairs = list(zip(schema.FINGERS, scores, strict=True))
+    return (f"support {name}: onset events " + ", ".join(f"{f} {s.onset_events}" for f, s in pairs)
+            + "; slipping frames " + ", ".join(f"{f} {s.slipping_frames}" for f, s in pairs))
 
 
-def table(results: dict[str, Evaluation]) -> str:
-    """One line per row: pooled F1s, the means over defined fingers (with their count) and the pooled MAE,
-    against the labels and the world truth; the support per finger above it."""
-    first = next(iter(results.values()))
+def mean_std(values: list[float]) -> str:
+    """``mean ± sample std`` of the defined values (one value: the value; none: ``–``)."""
+    v = np.array([x for x in values if not np.isnan(x)])
+    if len(v) == 0:
+        return UNDEFINED
+    if len(v) == 1:
+        return fmt(float(v[0]))
+    return f"{fmt(float(v.mean()))} ± {fmt(float(v.std(ddof=1)))}"
+
+
+#: The table's columns: (header, Summary field, finger-count field of a per-finger mean).
+COLUMNS = (("onset pooled", "onset_f1_pooled", None), ("onset mean (n)", "onset_f1", "onset_fingers"),
+           ("slip pooled", "slip_f1_pooled", None), ("slip mean (n)", "slip_f1", "slip_fingers"),
+           ("MAE mm/s", "slip_mae_pooled_mm_s", None))
+
+
+def _cells(evals: list[Evaluation], reference: str) -> list[str]:
+    scores = [getattr(ev, reference) for ev in evals]
+    if any(s is None for s in scores):
+        return [UNDEFINED] * len(COLUMNS)
+    sums = [summarize(s) for s in scores]
+    out = []
+    for _, key, count in COLUMNS:
+        text = mean_std([getattr(m, key) for m in sums])
+        if count is not None:
+            ns = sorted({getattr(m, count) for m in sums})
+            text += f" ({ns[0]})" if len(ns) == 1 else f" ({ns[0]}-{ns[-1]})"
+        out.append(text)
+    return out
+
+
+def table(rows: dict[str, list[Evaluation]]) -> str:
+    """Per row, against the labels and then the world truth: pooled F1s, the per-finger means (over the n
+    fingers with a defined score) and the pooled MAE, each mean ± std over the seeds; the support above."""
+    first = next(iter(rows.values()))[0]
     lines = [support_line("vs labels", first.labels)]
     if first.truth is not None:
         lines.append(support_line("vs world truth", first.truth))
-    cols = f"{'onset pooled':>12} {'mean (n)':>10} {'slip pooled':>11} {'mean (n)':>10} {'MAE mm/s':>9}"
-    lines += [f"{'':<10} | {'vs labels':^56} | {'vs world truth':^56}", f"{'row':<10} | {cols} | {cols}"]
+    cells = {row: _cells(evals, "labels") + _cells(evals, "truth") for row, evals in rows.items()}
+    heads = [h for h, _, _ in COLUMNS] * 2
+    widths = [max(len(h), *(len(c[i]) for c in cells.values())) for i, h in enumerate(heads)]
+    k = len(COLUMNS)
+    left = sum(widths[:k]) + k - 1
+    right = sum(widths[k:]) + k - 1
+    lines.append(f"{'':<10} | {'vs labels':^{left}} | {'vs world truth':^{right}}")
+
+    def line(name: str, items: list[str]) -> str:
+        parts = [f"{x:>{w}}" for x, w in zip(items, widths, strict=True)]
+        return f"{name:<10} | {' '.join(parts[:k])} | {' '.join(parts[k:])}"
+
+    lines.append(line("row", heads))
     lines.append("-" * len(lines[-1]))
-
-    def cells(scores: list[FingerScores] | None) -> str:
-        if scores is None:
-            return f"{UNDEFINED:>12} {UNDEFINED:>10} {UNDEFINED:>11} {UNDEFINED:>10} {UNDEFINED:>9}"
-        m = summarize(scores)
-        return (f"{fmt(m.onset_f1_pooled, 12)} {fmt(m.onset_f1, 6)} ({m.onset_fingers}) "
-                f"{fmt(m.slip_f1_pooled, 11)} {fmt(m.slip_f1, 6)} ({m.slip_fingers}) "
-                f"{fmt(m.slip_mae_pooled_mm_s, 9, 2)}")
-
-    for row, ev in results.items():
-        lines.append(f"{row:<10} | {cells(ev.labels)} | {cells(ev.truth)}")
-    lines.append(f"(n) = fingers with a defined score; {UNDEFINED} = nothing to find and nothing found")
+    lines += [line(row, c) for row, c in cells.items()]
+    n = len(next(iter(rows.values())))
+    lines.append(f"mean ± sample std over {n} seed(s); (n) = fingers with a defined score; {UNDEFINED} = "
+                 "nothing to find and nothing found")
     return "\n".join(lines)
 
 

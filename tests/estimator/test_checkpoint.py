@@ -211,3 +211,40 @@ def test_push_to_hub_and_from_pretrained_by_repo_id(tmp_path, monkeypatch):
     audio = _audio(2, seed=5)
     with torch.no_grad():
         assert torch.equal(model(audio)["slip_logit"], loaded(audio)["slip_logit"])
+
+
+def _old_layout_weights(model: TactileEstimator) -> dict[str, torch.Tensor]:
+    """The weights as the format-1 layout stored them: flat temporal Sequential (conv, BN, ReLU per conv) and a
+    two-layer magnitude head (Linear 136 → 32, ReLU, Linear 32 → 1)."""
+    out = {}
+    for key, value in model.state_dict().items():
+        parts = key.split(".")
+        if "temporal" in parts:  # encoders.E.temporal.J.K.* → encoders.E.temporal.(3J + K).*
+            i = parts.index("temporal")
+            parts[i + 1:i + 3] = [str(3 * int(parts[i + 1]) + int(parts[i + 2]))]
+            out[".".join(parts)] = value
+        elif "magnitude" in parts:
+            i = parts.index("magnitude")
+            stem, leaf = ".".join(parts[:i + 1]), parts[-1]
+            out[f"{stem}.0.{leaf}"] = torch.zeros(32, 136) if leaf == "weight" else torch.zeros(32)
+            out[f"{stem}.2.{leaf}"] = torch.zeros(1, 32) if leaf == "weight" else torch.zeros(1)
+        else:
+            out[key] = value
+    return out
+
+
+def test_old_layout_checkpoints_refuse_to_load(tmp_path):
+    from safetensors.torch import save_file
+
+    TactileEstimator("se_sh").save_pretrained(tmp_path / "ok")
+    assert json.loads((tmp_path / "ok" / "config.json").read_text())["format_version"] == 2
+    old = _tamper(tmp_path / "ok", tmp_path / "old", format_version=1)
+    save_file(_old_layout_weights(TactileEstimator("se_sh")), str(old / "model.safetensors"))
+    with pytest.raises(SchemaMismatchError, match="another estimator layout.*retrain") as err:
+        TactileEstimator.from_pretrained(old)
+    text = str(err.value)
+    assert str(old / "config.json") in text and "format_version" in text and "found 1" in text
+    # the same weights under a hand-edited version number still do not load
+    relabelled = _tamper(old, tmp_path / "relabelled", format_version=2)
+    with pytest.raises(SchemaMismatchError, match="weights"):
+        TactileEstimator.from_pretrained(relabelled)

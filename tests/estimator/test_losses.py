@@ -1,4 +1,4 @@
-"""The estimator loss: class-weighted BCE, Huber on slipping frames only, λ weighting."""
+"""The estimator loss: class-weighted BCE, Huber on slipping frames only, λ weighting (the paper's formula)."""
 
 from __future__ import annotations
 
@@ -99,7 +99,7 @@ def test_lambda_weighting_and_mean_over_fingers():
     assert terms["slipping_frames"][3] == 0
     torch.testing.assert_close(out["onset"], terms["onset"].mean())
     torch.testing.assert_close(out["slip"], terms["slip"].mean())
-    torch.testing.assert_close(out["magnitude"], terms["magnitude"][:3].mean())  # fingers with slipping frames
+    torch.testing.assert_close(out["magnitude"], terms["magnitude"].mean())  # 1/4 Σ over fingers, thumb's 0
     torch.testing.assert_close(out["loss"], out["onset"] + out["slip"] + 0.1 * out["magnitude"])
     # no slipping frame at all: the magnitude term is zero and still differentiable
     labels[schema.LABEL_SLIP_KEY].zero_()
@@ -108,3 +108,25 @@ def test_lambda_weighting_and_mean_over_fingers():
     assert out["magnitude"] == 0
     out["loss"].backward()
     assert torch.all(mag.grad == 0)
+
+
+def test_magnitude_term_as_the_paper_writes_it():
+    """Worked by hand: the masked Huber (δ = 5 mm/s, on mm/s) averaged over all frames, then over fingers."""
+    n = 4
+    slip = torch.zeros(n, 4)
+    slip[[0, 1], 2] = 1.0  # the ring finger slips on two of the four frames
+    speed = torch.zeros(n, 4)
+    speed[[0, 1], 2] = torch.tensor([0.010, 0.030])
+    pred = torch.zeros(n, 4)
+    pred[[0, 1], 2] = torch.tensor([0.012, 0.020])  # errors 2 mm/s (quadratic part) and 10 mm/s (linear part)
+    pred[2:, :] = 0.5  # huge errors on frames that do not slip: masked out
+    labels = {schema.LABEL_ONSET_KEY: torch.zeros(n, 4), schema.LABEL_SLIP_KEY: slip,
+              schema.LABEL_SLIP_SPEED_KEY: speed}
+    outputs = {"onset_logit": torch.zeros(n, 4), "slip_logit": torch.zeros(n, 4), "magnitude": pred}
+    huber = [0.5 * 2.0 ** 2, 5.0 * (10.0 - 5.0 / 2)]  # Huber_5 of 2 and 10 mm/s: 2 and 37.5
+    ring = sum(huber) / n  # the two masked frames count with 0 in the batch mean
+    out = TactileLoss()(outputs, labels)
+    assert float(out["magnitude"]) == pytest.approx(ring / 4, rel=1e-5)
+    bce0 = float(torch.log(torch.tensor(2.0)))  # BCE of logit 0 on a negative label
+    onset_slip = bce0 + (2 * 0.5 * bce0 + 14 * bce0) / 16  # slip: two positives at weight 0.5, 14 negatives
+    assert float(out["loss"]) == pytest.approx(onset_slip + 0.1 * ring / 4, rel=1e-5)

@@ -40,10 +40,52 @@ def test_layer_shapes_follow_table_s1():
     pair = torch.stack([x, x], dim=1)  # a finger's two microphones
     h = heads.fusion(pair.flatten(1))
     assert h.shape == (B, 128)
-    onset, slip, mag = heads(pair, torch.randn(B, 2, 4))
+    amp = torch.randn(B, 2, 4)
+    onset, slip, mag = heads(pair, amp)
     assert onset.shape == slip.shape == mag.shape == (B,)
-    assert heads.magnitude[0].in_features == 128 + 8  # fusion embedding + 2 mics × 4 amplitude scalars
-    assert torch.all(mag >= 0)
+    # the magnitude head is one Linear 136 → 1 (fusion embedding + 2 mics × 4 amplitude scalars) in mm/s;
+    # forward hands it on in m/s
+    assert isinstance(heads.magnitude, torch.nn.Linear)
+    assert (heads.magnitude.in_features, heads.magnitude.out_features) == (128 + 8, 1)
+    lin = torch.cat([h, amp.flatten(1)], 1) @ heads.magnitude.weight.t() + heads.magnitude.bias
+    torch.testing.assert_close(mag, lin[:, 0] / 1000)
+
+
+def test_dropout_after_every_convolution():
+    arch = Architecture()
+    enc = MicrophoneEncoder(arch)
+    blocks = [*enc.conv, *enc.temporal]
+    assert len(blocks) == 5  # three conv blocks, two temporal convs (Table S.1)
+    for block in blocks:
+        kinds = [type(m).__name__ for m in block]
+        assert kinds[0] in ("Conv2d", "Conv1d") and kinds[-1] == "Dropout" and block[-1].p == 0.2
+    # the attention score conv is not followed by dropout (it is not a "convolution block")
+    assert sum(isinstance(m, torch.nn.Dropout) for m in enc.modules()) == 5
+    # in training mode the temporal block's dropout zeroes about p of its ReLU-positive outputs
+    torch.manual_seed(0)
+    block = enc.temporal[0].train()
+    x = torch.randn(64, 128, 19)
+    with torch.no_grad():
+        pre = block[2](block[1](block[0](x)))
+        out = block(x)
+    positive = pre > 0
+    dropped = float(((out == 0) & positive).sum() / positive.sum())
+    assert dropped == pytest.approx(0.2, abs=0.02)
+
+
+def test_gates_scale_the_spectrograms_before_the_encoder(audio):
+    model = TactileEstimator("ie_ih").eval()
+    with torch.no_grad():
+        model.gate_logits.copy_(torch.linspace(-2.0, 2.0, 8))
+        logmel, _ = model.features(audio)
+        emb = model.embeddings(logmel)
+        g = torch.sigmoid(torch.linspace(-2.0, 2.0, 8))
+        for mic in range(schema.NUM_MICROPHONES):
+            enc = model.encoders[mic // schema.MICS_PER_FINGER]
+            expected = enc(logmel[:, mic:mic + 1] * g[mic])  # a naive per-microphone gate-then-encode
+            torch.testing.assert_close(emb[:, mic], expected, atol=1e-5, rtol=1e-4)
+        # not the old layout (gate × embedding): the encoder is not linear in its input
+        assert not torch.allclose(emb[:, 0], model.encoders[0](logmel[:, 0:1]) * g[0], atol=1e-3)
 
 
 def test_shapes_inside_the_full_forward(audio):
@@ -76,7 +118,6 @@ def test_variants_forward_and_backward(variant, audio):
     model = TactileEstimator(variant)
     out = model(audio)
     assert all(v.shape == (B, 4) and torch.isfinite(v).all() for v in out.values())
-    assert torch.all(out["magnitude"] >= 0)
     (out["onset_logit"].sum() + out["slip_logit"].sum() + out["magnitude"].sum()).backward()
     assert model.gate_logits.grad is not None and torch.all(model.gate_logits.grad != 0)
 
@@ -185,8 +226,7 @@ def test_short_training_run_learns_slip_and_speed(one_thread):
     train_audio, train_labels = _slip_windows(256, g)
     val_audio, val_labels = _slip_windows(128, g)
     # the real layer structure at a quarter of the widths, dropout off, so 120 small CPU steps suffice
-    arch = Architecture(conv_channels=(8, 16, 32), temporal_channels=(32, 32), fusion_dim=32, magnitude_hidden=16,
-                        dropout=0.0)
+    arch = Architecture(conv_channels=(8, 16, 32), temporal_channels=(32, 32), fusion_dim=32, dropout=0.0)
     model = TactileEstimator("se_sh", architecture=arch)
     model.set_feature_stats(compute_feature_stats(train_audio.split(128)))
     loss_fn = TactileLoss()

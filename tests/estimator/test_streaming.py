@@ -40,8 +40,9 @@ def audio() -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def model(audio) -> TactileEstimator:
-    """Random model with non-trivial BatchNorm statistics, fitted feature statistics, and heads rescaled so the
-    probabilities spread over (0, 1) (a fresh model's sit at 0.5 ± 0.02, which would make any bound vacuous)."""
+    """Random model with non-trivial BatchNorm statistics, fitted feature statistics, unequal microphone gates,
+    and heads rescaled so the probabilities spread over (0, 1) (a fresh model's sit at 0.5 ± 0.02, which would
+    make any bound vacuous)."""
     torch.manual_seed(0)
     m = TactileEstimator("ie_ih").eval()
     g = torch.Generator().manual_seed(1)
@@ -56,6 +57,7 @@ def model(audio) -> TactileEstimator:
     wins = _batch_windows(audio, ends)
     m.set_feature_stats(compute_feature_stats([wins]))
     with torch.no_grad():
+        m.gate_logits.copy_(torch.linspace(-1.0, 1.0, schema.NUM_MICROPHONES))  # gates that differ per mic
         out = m(wins)
         for i, head in enumerate(m.heads):
             for key, lin in (("onset_logit", head.onset), ("slip_logit", head.slip)):
@@ -229,7 +231,8 @@ def test_rejects_bad_blocks(model):
 def _reference(model, audio: np.ndarray, s: int) -> dict:
     """The streaming definition computed with the model's own modules: torchaudio log-mel on the absolute frame
     grid (reflect-padded about the last sample), the encoders on the last 26 frames with their own padding, of
-    which the last 19 columns are exactly the left-valid ones, then attention, gates and heads."""
+    which the last 19 columns are exactly the left-valid ones (the gates scaling the spectrograms first), then
+    attention and heads."""
     hop, n_in = 512, 26
     newest = (s - 384) // hop
     first = newest - n_in + 1
@@ -242,11 +245,12 @@ def _reference(model, audio: np.ndarray, s: int) -> dict:
         amp = model.features(torch.from_numpy(
             np.concatenate([np.zeros((WINDOW, 8), np.float32), audio[:s]])[-WINDOW:].T.copy())[None])[1]
         embs = []
+        gated = mel[0] * model.gates()[:, None, None]
         for i in range(schema.NUM_FINGERS):
             enc = model.finger_modules(i)[0]
-            seq = enc.sequence(mel[0, 2 * i:2 * i + 2, None])[:, :, -19:]
+            seq = enc.sequence(gated[2 * i:2 * i + 2, None])[:, :, -19:]
             embs.append(enc.attention(seq))
-        emb = torch.cat(embs) * model.gates()[:, None]
+        emb = torch.cat(embs)
         outs = [model.finger_modules(i)[1](emb[None, 2 * i:2 * i + 2], amp[:, 2 * i:2 * i + 2])
                 for i in range(schema.NUM_FINGERS)]
     onset, slip, mag = (torch.cat(o).numpy() for o in zip(*outs, strict=True))

@@ -144,6 +144,19 @@ def test_training_refuses_a_validation_split_without_events(labelled, tmp_path, 
     assert not (tmp_path / "run" / "best").exists() and not (tmp_path / "run" / "last").exists()
 
 
+def test_test_episodes_are_neither_trained_nor_validated_on(labelled, tmp_path):
+    cfg = tiny(labelled, tmp_path / "held", epochs=1, test_dataset=DatasetConfig(REPO_ID, str(labelled)),
+               test_episodes=[1])
+    report = train(cfg)
+    assert 1 not in report.val_episodes and all(1 not in eps for eps in report.train_episodes)
+    assert sorted(report.val_episodes + report.train_episodes[0]) == [0, 2]
+    # another dataset than the test dataset keeps all its episodes
+    other = tiny(labelled, tmp_path / "other", epochs=1, test_dataset=DatasetConfig(REPO_ID, "/elsewhere"),
+                 test_episodes=[1])
+    kept = train(other)
+    assert sorted(kept.val_episodes + kept.train_episodes[0]) == [0, 1, 2]
+
+
 def test_evaluate_scores_labels_and_truth(labelled, tmp_path):
     ds = open_dataset(REPO_ID, labelled)
     model = TactileEstimator("se_sh")

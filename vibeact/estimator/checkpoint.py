@@ -12,9 +12,9 @@ A checkpoint folder (or Hub model repo) holds::
 parts that are not the model: the config's identity fields, their validation, strict safetensors loading and
 :func:`check_compatible` against a dataset.
 
-A checkpoint is refused when its schema **major** version or its microphone (or finger) order differs from
-this vibeact's, and :func:`check_compatible` refuses a dataset whose schema major version, microphone layout
-or sample rate differs from the checkpoint's.
+A checkpoint is refused when its layout (``format_version``), its schema **major** version or its microphone
+(or finger) order differs from this vibeact's, and :func:`check_compatible` refuses a dataset whose schema
+major version, microphone layout or sample rate differs from the checkpoint's.
 """
 
 from __future__ import annotations
@@ -31,8 +31,13 @@ from vibeact.errors import SchemaMismatchError, VibeactDataError
 
 #: ``format`` field of every estimator config.json.
 CHECKPOINT_FORMAT = "vibeact-tactile-estimator"
-#: Version of the config layout itself (bumped when fields change meaning).
-CHECKPOINT_FORMAT_VERSION = 1
+#: Version of the config layout itself (bumped when fields or the weights' layout change meaning). 2: the
+#: network of Table S.1 to the letter (gates on the spectrograms, dropout in the temporal block, Linear 136 → 1
+#: magnitude head in mm/s); version-1 checkpoints are refused, their weights mean something else.
+CHECKPOINT_FORMAT_VERSION = 2
+#: What each older layout was, for the refusal message.
+OLD_LAYOUTS = {1: "microphone gates on the embeddings, no dropout after the temporal convs, a two-layer softplus "
+                  "magnitude head in m/s"}
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 
@@ -65,6 +70,13 @@ def validate_config(config: Mapping, file: str | Path | None = None) -> None:
     if fmt != CHECKPOINT_FORMAT:
         raise SchemaMismatchError("not a vibeact tactile-estimator checkpoint", file=file, field="format",
                                   expected=CHECKPOINT_FORMAT, found=str(fmt))
+    layout = config.get("format_version", CHECKPOINT_FORMAT_VERSION)
+    if layout != CHECKPOINT_FORMAT_VERSION:
+        what = OLD_LAYOUTS.get(layout, "an unknown layout")
+        raise SchemaMismatchError(
+            f"checkpoint of another estimator layout ({what}); retrain it with this vibeact "
+            "(recipes/train_estimator.py)", file=file, field="format_version",
+            expected=str(CHECKPOINT_FORMAT_VERSION), found=str(layout))
     version = str(config.get("schema_version", ""))
     if schema_major(version) != schema_major(schema.SCHEMA_VERSION):
         raise SchemaMismatchError(

@@ -1,30 +1,20 @@
-"""Training loss of the tactile estimator (the paper's weighting).
+"""Training loss of the tactile estimator, as the paper writes it ("Training objectives", "Training Parameters").
 
-``L = λ_e · BCE_w(onset) + λ_b · BCE_w(slip) + λ_m · Huber_δ(magnitude | slipping)``, each term the mean over
-the four fingers:
+``L = 1/4 Σ_i (λ_on · BCE_w(onset_i) + λ_sl · BCE_w(slip_i) + λ_mag · 1[slipping_i] · Huber_δ(v̂_i, v*_i))``,
+every per-frame term averaged over the frames of the batch:
 
 * class-weighted BCE on logits, positive-class weight ``w+`` 30 for onset (rare 3-step pulses) and 0.5 for
   slip; ``w+`` scales the loss of positive frames only;
-* Huber with ``δ = 5 mm/s`` on the slip speed, over the frames that slip in the label (``label.slip = 1``)
-  only; the target is the label speed clipped to ``[0, m_max]`` as in the tactile vector's ``m``. A finger
-  with no slipping frame in the batch adds nothing (the term is averaged over the fingers that have some);
+* Huber with ``δ = 5 mm/s`` on speeds in mm/s (the unit the magnitude head predicts in), masked by the label's
+  slip presence (``label.slip = 1``: the label speed above the labelling run's slip threshold while in
+  contact, the paper's ``1[‖v*‖ > ‖v_slip‖]``). Masked frames count in the batch mean with 0, as the formula
+  reads, and get no gradient. The target is the label speed clipped to ``[0, m_max]`` as in the tactile
+  vector's ``m``;
 * ``λ`` = 1 / 1 / 0.1.
 
-Scale of the magnitude term (an interpretation: the paper gives δ and λ, not the unit the loss is computed
-in). Speeds are m/s everywhere in vibeact; the term is computed on speeds in mm/s (``magnitude_unit =
-0.001``) and divided by δ (``huber_normalized``), i.e. PyTorch's ``SmoothL1Loss(beta=5)`` on mm/s:
-``0.5 e²/δ`` for ``|e| < δ``, ``|e| − δ/2`` above. Huber is homogeneous of degree 2 (``H_{kδ}(k e) = k² H_δ(e)``),
-so these choices only rescale the term against the two BCE terms (≈ 0.5 each). For a 10 mm/s error
-(and, on the right, 100 steps of a quarter-width model at lr 3e-3, one seed):
-
-==========================  =========  ====================================================================
-reading                      term      slip F1 / speed MAE after the synthetic check (baseline MAE 10.7 mm/s)
-==========================  =========  ====================================================================
-Huber δ 0.005 on m/s         3.75e-5   F1 1.00, MAE 6.1 mm/s: λ 0.1 leaves the shared trunk to the BCE
-                                       terms; only the magnitude MLP learns (Adam rescales its gradients)
-Huber δ 5 on mm/s            37.5      F1 0.00, MAE 0.9 mm/s: the term swamps the trunk, slip never learns
-SmoothL1 β 5 on mm/s         7.5       F1 0.92, MAE 0.9 mm/s: all heads learn (the default)
-==========================  =========  ====================================================================
+``LossWeights.huber_normalized=True`` divides the Huber term by δ (PyTorch's ``SmoothL1Loss(beta=δ)``), a
+rescaling the paper does not have; it is off by default. ``docs/estimator.md`` keeps what earlier readings
+measured.
 """
 
 from __future__ import annotations
@@ -49,8 +39,8 @@ class LossWeights:
     lambda_onset: float = 1.0
     lambda_slip: float = 1.0
     lambda_magnitude: float = 0.1
-    magnitude_unit: float = 0.001  # m/s: the Huber term is computed on speeds in mm/s (see module docstring)
-    huber_normalized: bool = True  # divide the Huber term by δ (SmoothL1Loss(beta=δ)); see module docstring
+    magnitude_unit: float = 0.001  # m/s: the Huber term is computed on speeds in mm/s, δ = 5 of them
+    huber_normalized: bool = False  # True: divide the Huber term by δ (SmoothL1Loss(beta=δ)); not the paper's
     m_max: float = tactile.DEFAULT_PARAMS.m_max  # m/s: magnitude target clip
 
     def to_json(self) -> dict:
@@ -66,11 +56,11 @@ def weighted_bce(logits: torch.Tensor, targets: torch.Tensor, pos_weight: float)
 
 def slipping_huber(pred: torch.Tensor, target: torch.Tensor, slipping: torch.Tensor, delta: float,
                    unit: float = 1.0, normalized: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-    """Huber of speeds [m/s] over slipping frames only, per finger: (B, 4) → (loss (4,), count (4,)).
+    """``1[slipping] · Huber_δ`` of speeds [m/s], mean over all frames, per finger: (B, 4) → (loss (4,),
+    slipping-frame count (4,)).
 
     The Huber is computed on speeds in ``unit`` [m/s] (``delta`` is in m/s too) and, if ``normalized``, divided
-    by ``delta / unit`` (PyTorch's ``SmoothL1Loss(beta=delta)``). Fingers with no slipping frame get 0 and
-    count 0. Non-slipping frames contribute neither value nor gradient.
+    by ``delta / unit``. Non-slipping frames add 0 to the mean and get no gradient.
     """
     mask = slipping > 0.5
     d = delta / unit
@@ -78,8 +68,7 @@ def slipping_huber(pred: torch.Tensor, target: torch.Tensor, slipping: torch.Ten
     if normalized:
         err = err / d
     err = torch.where(mask, err, torch.zeros_like(err))
-    count = mask.sum(0)
-    return err.sum(0) / count.clamp(min=1), count
+    return err.mean(0), mask.sum(0)
 
 
 class TactileLoss(nn.Module):
@@ -96,7 +85,8 @@ class TactileLoss(nn.Module):
         self.weights = weights or LossWeights()
 
     def terms(self, outputs: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor]) -> dict:
-        """Per-finger terms (4,) and the per-finger slipping-frame counts."""
+        """Per-finger terms (4,), each the mean over the batch's frames, and the per-finger slipping-frame
+        counts."""
         w = self.weights
         onset = weighted_bce(outputs["onset_logit"], batch[schema.LABEL_ONSET_KEY], w.onset_pos_weight)
         slip = weighted_bce(outputs["slip_logit"], batch[schema.LABEL_SLIP_KEY], w.slip_pos_weight)
@@ -108,8 +98,6 @@ class TactileLoss(nn.Module):
     def forward(self, outputs: Mapping[str, torch.Tensor], batch: Mapping[str, torch.Tensor]) -> dict:
         w = self.weights
         t = self.terms(outputs, batch)
-        onset, slip = t["onset"].mean(), t["slip"].mean()
-        has = t["slipping_frames"] > 0
-        mag = t["magnitude"][has].mean() if bool(has.any()) else t["magnitude"].sum() * 0.0
+        onset, slip, mag = t["onset"].mean(), t["slip"].mean(), t["magnitude"].mean()  # 1/4 Σ over fingers
         loss = w.lambda_onset * onset + w.lambda_slip * slip + w.lambda_magnitude * mag
         return {"loss": loss, "onset": onset.detach(), "slip": slip.detach(), "magnitude": mag.detach()}

@@ -3,18 +3,26 @@
 Per finger, the subnetwork of the paper's Table S.1 (shapes for a batch of ``B`` windows)::
 
     finger's 2 microphones, normalised log-mel          (B, 2, 19, 64)   + amplitude scalars (B, 2, 4)
+    microphone gating  × sigmoid(g_mic), one learnable gate per microphone  (B, 2, 19, 64)
     per microphone (encoder weights shared by the two microphones of the finger):
       conv block 1   Conv3x3 1→32,  BN, ReLU, MaxPool(1,2), Dropout 0.2   (B, 32, 19, 32)
       conv block 2   Conv3x3 32→64, BN, ReLU, MaxPool(1,2), Dropout 0.2   (B, 64, 19, 16)
       conv block 3   Conv3x3 64→128,BN, ReLU, MaxPool(1,2), Dropout 0.2   (B, 128, 19, 8)
       mel pooling    adaptive average over mels to 1                     (B, 128, 19, 1) → (B, 128, 19)
-      temporal conv  Conv1d k5 128→256, BN, ReLU; Conv1d k5 256→128, BN, ReLU  (B, 128, 19)
-      attention      score Linear 128→1 per step, softmax over time, weighted sum  (B, 128)
-      gating         × sigmoid(g_mic), one learnable gate per microphone   (B, 128)
+      temporal block Conv1d k5 128→256, BN, ReLU, Dropout 0.2             (B, 256, 19)
+                     Conv1d k5 256→128, BN, ReLU, Dropout 0.2             (B, 128, 19)
+      attention      score Linear 128→1 per step (the table's Conv1d k1), softmax over time, weighted sum  (B, 128)
     fusion           concat 2×128 → Linear 256→128, ReLU                  (B, 128)
     onset head       Linear 128→1                                         logit (sigmoid → probability)
     slip head        Linear 128→1                                         logit
-    magnitude head   [fusion 128, amplitude 2×4] → Linear 136→32, ReLU, Linear 32→1, softplus × 0.01 m/s
+    magnitude head   [fusion 128, amplitude 2×4] → Linear 136→1           slip speed in mm/s
+
+The gates act on the spectrograms before the encoder, as the paper's text puts it ("a learnable
+microphone-gating layer first suppresses noisy channels, after which the gated spectrograms are processed by
+a convolutional encoder"); they start at sigmoid(0) = 0.5 (our choice; the paper gives no initial value). The
+magnitude head is the table's single linear layer and its output is read in mm/s; ``forward`` returns
+``magnitude`` in m/s (head output × :data:`MAGNITUDE_UNIT`) like every speed in vibeact. Choices and
+deviations: ``docs/estimator.md``.
 
 About 455K parameters per finger. Variants (``TactileEstimator(variant=...)``):
 
@@ -36,7 +44,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from huggingface_hub import PyTorchModelHubMixin
 from torch import nn
 
@@ -47,6 +54,8 @@ from vibeact.estimator import checkpoint as ckpt
 
 VARIANTS = ("ie_ih", "se_ih", "se_sh")
 OUTPUT_KEYS = ("onset_logit", "slip_logit", "magnitude")
+#: The magnitude head's output unit [m/s]: it predicts slip speed in mm/s (Table S.1).
+MAGNITUDE_UNIT = 0.001
 
 
 @dataclass(frozen=True)
@@ -59,9 +68,6 @@ class Architecture:
     temporal_kernel: int = 5
     dropout: float = 0.2
     fusion_dim: int = 128
-    magnitude_hidden: int = 32
-    #: Softplus output unit [m/s]: the head's raw output 1 is about 10 mm/s, the middle of the slip range.
-    magnitude_scale: float = 0.01
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -97,6 +103,18 @@ class ConvBlock(nn.Sequential):
         )
 
 
+class TemporalBlock(nn.Sequential):
+    """Conv1d, BatchNorm, ReLU, dropout: (N, Cin, T) → (N, Cout, T) (the paper's dropout after every conv)."""
+
+    def __init__(self, cin: int, cout: int, kernel: int = 5, dropout: float = 0.2) -> None:
+        super().__init__(
+            nn.Conv1d(cin, cout, kernel, padding=kernel // 2),
+            nn.BatchNorm1d(cout),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+        )
+
+
 class AttentionPool(nn.Module):
     """Learned score per time step, softmax over time, weighted sum: (N, C, T) → (N, C)."""
 
@@ -124,12 +142,9 @@ class MicrophoneEncoder(nn.Module):
         self.conv = nn.Sequential(*[ConvBlock(a, b, arch.conv_kernel, arch.dropout)
                                     for a, b in zip(chans[:-1], chans[1:], strict=True)])
         self.mel_pool = nn.AdaptiveAvgPool2d((None, 1))
-        layers: list[nn.Module] = []
         tchans = (arch.conv_channels[-1], *arch.temporal_channels)
-        for a, b in zip(tchans[:-1], tchans[1:], strict=True):
-            layers += [nn.Conv1d(a, b, arch.temporal_kernel, padding=arch.temporal_kernel // 2),
-                       nn.BatchNorm1d(b), nn.ReLU(inplace=True)]
-        self.temporal = nn.Sequential(*layers)
+        self.temporal = nn.Sequential(*[TemporalBlock(a, b, arch.temporal_kernel, arch.dropout)
+                                        for a, b in zip(tchans[:-1], tchans[1:], strict=True)])
         self.attention = AttentionPool(arch.embed_dim)
 
     def sequence(self, x: torch.Tensor) -> torch.Tensor:
@@ -141,7 +156,7 @@ class MicrophoneEncoder(nn.Module):
 
 
 class FingerHeads(nn.Module):
-    """Fusion of a finger's two gated microphone embeddings, and the onset / slip / magnitude heads."""
+    """Fusion of a finger's two microphone embeddings, and the onset / slip / magnitude heads."""
 
     def __init__(self, arch: Architecture) -> None:
         super().__init__()
@@ -149,19 +164,14 @@ class FingerHeads(nn.Module):
         self.fusion = nn.Sequential(nn.Linear(schema.MICS_PER_FINGER * e, arch.fusion_dim), nn.ReLU(inplace=True))
         self.onset = nn.Linear(arch.fusion_dim, 1)
         self.slip = nn.Linear(arch.fusion_dim, 1)
-        self.magnitude = nn.Sequential(
-            nn.Linear(arch.fusion_dim + schema.MICS_PER_FINGER * NUM_AMPLITUDE_SCALARS, arch.magnitude_hidden),
-            nn.ReLU(inplace=True),
-            nn.Linear(arch.magnitude_hidden, 1),
-        )
-        self.magnitude_scale = arch.magnitude_scale
+        self.magnitude = nn.Linear(arch.fusion_dim + schema.MICS_PER_FINGER * NUM_AMPLITUDE_SCALARS, 1)
 
     def forward(self, embeddings: torch.Tensor, amplitude: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """``embeddings`` (N, 2, 128) gated, ``amplitude`` (N, 2, 4) → onset logit, slip logit, magnitude [m/s],
-        each (N,)."""
+        """``embeddings`` (N, 2, 128), ``amplitude`` (N, 2, 4) → onset logit, slip logit, magnitude [m/s], each
+        (N,)."""
         h = self.fusion(embeddings.flatten(1))
-        mag = F.softplus(self.magnitude(torch.cat([h, amplitude.flatten(1)], dim=1))) * self.magnitude_scale
-        return self.onset(h).squeeze(-1), self.slip(h).squeeze(-1), mag.squeeze(-1)
+        mag_mm_s = self.magnitude(torch.cat([h, amplitude.flatten(1)], dim=1))
+        return self.onset(h).squeeze(-1), self.slip(h).squeeze(-1), mag_mm_s.squeeze(-1) * MAGNITUDE_UNIT
 
 
 def _count(modules) -> int:
@@ -251,7 +261,7 @@ class TactileEstimator(
             "features": self.feature_config.to_json(),
             "stats": self.stats.to_json(),
             "architecture": self.architecture.to_json(),
-            "outputs": {"onset_logit": "logit", "slip_logit": "logit", "magnitude": "m/s"},
+            "outputs": {"onset_logit": "logit", "slip_logit": "logit", "magnitude": "m/s (head: mm/s)"},
         }
 
     # ── forward ──
@@ -260,16 +270,16 @@ class TactileEstimator(
         return torch.sigmoid(self.gate_logits)
 
     def embeddings(self, logmel: torch.Tensor) -> torch.Tensor:
-        """Normalised log-mel (B, 8, T, F) → gated microphone embeddings (B, 8, 128)."""
+        """Normalised log-mel (B, 8, T, F) → gated (:meth:`gates`) → microphone embeddings (B, 8, 128)."""
         b = logmel.shape[0]
-        x = logmel.unsqueeze(2)  # (B, 8, 1, T, F)
+        x = (logmel * self.gates()[:, None, None]).unsqueeze(2)  # (B, 8, 1, T, F)
         if len(self.encoders) == 1:
             emb = self.encoders[0](x.flatten(0, 1)).view(b, schema.NUM_MICROPHONES, -1)
         else:
             per = schema.MICS_PER_FINGER
             emb = torch.stack([enc(x[:, per * i:per * (i + 1)].flatten(0, 1)).view(b, per, -1)
                                for i, enc in enumerate(self.encoders)], dim=1).flatten(1, 2)
-        return emb * self.gates()[:, None]
+        return emb
 
     def forward(self, audio: torch.Tensor, pad: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Raw audio (B, 8, samples) [and its pad mask (B, samples)] → ``onset_logit``, ``slip_logit``,
@@ -341,6 +351,7 @@ class TactileEstimator(
         rows: list[tuple[str, tuple[int, ...], int]] = []
         x = torch.zeros(batch * schema.MICS_PER_FINGER, 1, cfg.frames, cfg.n_mels)
         rows.append(("input log-mel (per mic)", tuple(x.shape), 0))
+        rows.append(("microphone gating", tuple(x.shape), schema.MICS_PER_FINGER))
         was_training = self.training
         self.eval()
         with torch.no_grad():
@@ -349,12 +360,14 @@ class TactileEstimator(
                 rows.append((f"conv block {i + 1}", tuple(x.shape), _count([block])))
             x = enc.mel_pool(x)
             rows.append(("mel pooling", tuple(x.shape), 0))
-            x = enc.temporal(x.squeeze(-1))
-            rows.append(("temporal conv", tuple(x.shape), _count([enc.temporal])))
+            x = x.squeeze(-1)
+            for i, block in enumerate(enc.temporal):
+                x = block(x)
+                rows.append((f"temporal block {i + 1}", tuple(x.shape), _count([block])))
             x = enc.attention(x)
             rows.append(("attention pooling", tuple(x.shape), _count([enc.attention])))
             x = x.view(batch, schema.MICS_PER_FINGER, -1)
-            rows.append(("gated mic embeddings", tuple(x.shape), schema.MICS_PER_FINGER))
+            rows.append(("mic embeddings", tuple(x.shape), 0))
             h = head.fusion(x.flatten(1))
             rows.append(("fusion", tuple(h.shape), _count([head.fusion])))
             rows.append(("onset head", (batch, 1), _count([head.onset])))

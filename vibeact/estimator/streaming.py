@@ -43,8 +43,9 @@ one or two STFT frames (hop 512 = 10.7 ms, step 15 ms) are new. Here
   tensor indexed by grid frame, so the 26 input frames are a view. Audio is a linear buffer (compacted when
   full) holding at least the last 200 ms plus one hop (the left-edge frames may start up to 511 samples
   before the 200 ms window), so frames are strided views windowed straight into one preallocated tensor
-  and the amplitude window is a slice. Attention pooling, gates and heads (a few tiny matmuls) run in
-  numpy, where they cost less than torch's per-op dispatch.
+  and the amplitude window is a slice. Attention pooling and the heads (a few tiny matmuls) run in
+  numpy, where they cost less than torch's per-op dispatch; the microphone gates act on the spectrograms and
+  fold into the log-mel normalisation.
 * features: the mel filterbank is banded, so the power-to-mel matmul runs as three matmuls over blocks of
   filters and the bins they touch (a third of the dense work; same sums up to float32 order); the two
   reflected left-edge frames are windowed from two slices each instead of an index gather; the amplitude
@@ -90,7 +91,7 @@ import torch
 import torch.nn.functional as F
 
 from vibeact import schema, tactile
-from vibeact.estimator.model import TactileEstimator
+from vibeact.estimator.model import MAGNITUDE_UNIT, TactileEstimator
 
 try:
     from scipy.fft import rfft as _rfft
@@ -274,9 +275,11 @@ class StreamingEstimator:
                            for k0, k1, f0, f1 in self.mel_blocks]
         mel_mean = feats.logmel_mean.detach().clone().view(1, -1, 1)  # (1, 8, 1)
         mel_std = feats.logmel_std.detach().clone().view(1, -1, 1)
-        # normalised dB = log10(power) * mel_scale + mel_shift
-        self.mel_scale = 10.0 / mel_std
-        self.mel_shift = (-10.0 * math.log10(max(cfg.amin, cfg.ref)) - mel_mean) / mel_std
+        # gated normalised dB = log10(power) * mel_scale + mel_shift: the microphone gates scale the normalised
+        # spectrograms before the encoder, so they fold into the affine map
+        gates = model.gates().detach().clone().view(1, -1, 1)
+        self.mel_scale = 10.0 / mel_std * gates
+        self.mel_shift = (-10.0 * math.log10(max(cfg.amin, cfg.ref)) - mel_mean) / mel_std * gates
         self.amp_mean = feats.amplitude_mean.detach().numpy().astype(np.float64)
         self.amp_std = feats.amplitude_std.detach().numpy().astype(np.float64)
         n = cfg.window_samples
@@ -288,8 +291,6 @@ class StreamingEstimator:
         self.parseval = 1.0 / (n * n)
         self.recent_n = min(cfg.recent_samples, n)
         self.db_ref = 10.0 * math.log10(max(cfg.amin, cfg.ref))
-        self.gates_np = model.gates().detach().numpy().astype(np.float32).reshape(
-            schema.NUM_FINGERS, schema.MICS_PER_FINGER, 1)
         encs = [model.finger_modules(i)[0] for i in range(schema.NUM_FINGERS)]
         heads = [model.finger_modules(i)[1] for i in range(schema.NUM_FINGERS)]
         arch = model.architecture
@@ -306,7 +307,7 @@ class StreamingEstimator:
             self.conv_b.append(torch.cat([f[1] for f in folded]).to(dt))
         self.temporal_kernel = arch.temporal_kernel
         for j in range(len(arch.temporal_channels)):
-            folded = [_fold_bn(enc.temporal[3 * j].weight, enc.temporal[3 * j].bias, enc.temporal[3 * j + 1])
+            folded = [_fold_bn(enc.temporal[j][0].weight, enc.temporal[j][0].bias, enc.temporal[j][1])
                       for enc in encs]
             # temporal convs as (k, 1) convs over (M, G*C, T, 1); the first one also takes the mean over the
             # last conv block's mel columns (which _layer sums)
@@ -322,11 +323,9 @@ class StreamingEstimator:
         # onset and slip logits in one matmul: (G, 128, 2)
         self.cls_w = st(lambda h: torch.cat([h.onset.weight, h.slip.weight]).t())
         self.cls_b = st(lambda h: torch.cat([h.onset.bias, h.slip.bias]).view(1, -1))
-        self.mag1_w = st(lambda h: h.magnitude[0].weight.t())
-        self.mag1_b = st(lambda h: h.magnitude[0].bias.view(1, -1))
-        self.mag2_w = st(lambda h: h.magnitude[2].weight.t())
-        self.mag2_b = st(lambda h: h.magnitude[2].bias.view(1, -1))
-        self.magnitude_scale = heads[0].magnitude_scale
+        # the magnitude head (136 → 1, mm/s) with the unit conversion to m/s folded in
+        self.mag_w = st(lambda h: h.magnitude.weight.t() * MAGNITUDE_UNIT)  # (G, 136, 1)
+        self.mag_b = st(lambda h: h.magnitude.bias.view(1, -1) * MAGNITUDE_UNIT)
         # receptive field bookkeeping: cumulative right halo per layer output, and buffer lengths
         halos = [1] * len(arch.conv_channels) + [arch.temporal_kernel // 2] * len(arch.temporal_channels)
         self.halo = halos
@@ -553,19 +552,17 @@ class StreamingEstimator:
         seq = buffers[-1]  # (M, G*C, 19, 1), channels-last
         if left is not None:
             seq = torch.cat([left, seq[:, :, left.shape[2]:]], dim=2)
-        # attention pooling, gates and heads: a few small matmuls, cheaper in numpy than as torch ops
+        # attention pooling and heads: a few small matmuls, cheaper in numpy than as torch ops
         g, m = schema.NUM_FINGERS, schema.MICS_PER_FINGER
         seq = seq.permute(0, 2, 3, 1).float().numpy().reshape(m, self.frames, g, -1).transpose(2, 0, 1, 3)  # (G,M,T,C)
         score = (seq @ self.att_w)[..., 0] + self.att_b  # (G, M, 19)
         w = np.exp(score - score.max(-1, keepdims=True))
         w /= w.sum(-1, keepdims=True)
-        emb = (w[:, :, None, :] @ seq)[:, :, 0] * self.gates_np  # (G, M, C)
+        emb = (w[:, :, None, :] @ seq)[:, :, 0]  # (G, M, C)
         hfeat = np.maximum(emb.reshape(len(emb), 1, -1) @ self.fus_w + self.fus_b, 0.0)  # (G, 1, 128)
         logits = (hfeat @ self.cls_w + self.cls_b).reshape(-1, 2)
         amp = self._amp.reshape(schema.NUM_FINGERS, 1, -1)
-        z = np.maximum(np.concatenate([hfeat, amp], axis=-1) @ self.mag1_w + self.mag1_b, 0.0)
-        mag = (z @ self.mag2_w + self.mag2_b).reshape(-1)
-        mag = (np.maximum(mag, 0.0) + np.log1p(np.exp(-np.abs(mag)))) * self.magnitude_scale  # softplus
+        mag = (np.concatenate([hfeat, amp], axis=-1) @ self.mag_w + self.mag_b).reshape(-1)
         return {"onset_prob": 1.0 / (1.0 + np.exp(-logits[:, 0])), "slip_prob": 1.0 / (1.0 + np.exp(-logits[:, 1])),
                 "magnitude": mag}
 

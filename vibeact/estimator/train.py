@@ -91,6 +91,10 @@ class TrainConfig:
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     #: joint only: the fine-tune set trained together with ``dataset``
     finetune_dataset: DatasetConfig | None = None
+    #: episodes of ``test_dataset`` that neither training nor validation may see (the test episodes a recipe
+    #: reports); applied to every training dataset that is ``test_dataset``
+    test_episodes: list[int] | None = None
+    test_dataset: DatasetConfig | None = None
     #: finetune: checkpoint folder or Hub id to start from
     init_from: str | None = None
     #: ie_ih (the paper's model) | se_ih | se_sh; ignored by finetune (the checkpoint's variant)
@@ -141,6 +145,9 @@ class TrainReport:
     train_frames_per_epoch: int
     val_frames: int
     samples_per_s: float
+    #: per training dataset: the episodes trained on; and the validation episodes (of the last dataset)
+    train_episodes: list[list[int]] = field(default_factory=list)
+    val_episodes: list[int] = field(default_factory=list)
 
     def table(self) -> str:
         head = (f"{'epoch':>5} {'lr':>9} {'train loss':>10} {'val loss':>9} {'onset F1':>9} {'slip F1':>8} "
@@ -179,6 +186,13 @@ def open_config_dataset(cfg: DatasetConfig, audio_cache_dir: str | Path | None) 
         raise VibeactDataError("dataset has no labels", file=ds.root, field=schema.LABEL_ONSET_KEY,
                                expected="a labelled dataset (vibeact label)")
     return ds
+
+
+def same_dataset(a: DatasetConfig, b: DatasetConfig) -> bool:
+    """Whether two dataset configs name the same dataset (repo id, resolved root, revision)."""
+    def root(c: DatasetConfig) -> str | None:
+        return str(Path(c.root).resolve()) if c.root else None
+    return (a.repo_id, root(a), a.revision) == (b.repo_id, root(b), b.revision)
 
 
 def label_params(ds: VibeactDataset) -> tactile.TactileParams:
@@ -436,6 +450,19 @@ def better(score: float, loss: float, best_score: float, best_loss: float) -> bo
     return score > best_score or (score == best_score and loss < best_loss)
 
 
+def _trainable_episodes(cfg: TrainConfig, spec: DatasetConfig, ds: VibeactDataset) -> list[int]:
+    """The dataset's episodes less the test episodes when it is the test dataset."""
+    episodes = list(range(ds.num_episodes))
+    if not cfg.test_episodes or cfg.test_dataset is None or not same_dataset(spec, cfg.test_dataset):
+        return episodes
+    bad = [e for e in cfg.test_episodes if not 0 <= e < ds.num_episodes]
+    if bad:
+        raise VibeactDataError("test episodes out of range", file=ds.root, episode=bad[0], field="test_episodes",
+                               expected=f"0 <= episode < {ds.num_episodes}")
+    held = set(cfg.test_episodes)
+    return [e for e in episodes if e not in held]
+
+
 def train(cfg: TrainConfig) -> TrainReport:
     """Run one training stage (see the module docstring); returns the report, checkpoints under ``output_dir``."""
     if cfg.stage not in STAGES:
@@ -456,7 +483,8 @@ def train(cfg: TrainConfig) -> TrainReport:
     # data: episode-level splits of every training dataset
     specs = [cfg.dataset] + ([cfg.finetune_dataset] if cfg.stage == "joint" else [])
     datasets = [open_config_dataset(d, cache) for d in specs]
-    splits = [split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed) for ds in datasets]
+    splits = [split_episodes(_trainable_episodes(cfg, spec, ds), cfg.val_fraction, cfg.seed)
+              for spec, ds in zip(specs, datasets, strict=True)]
     sources = [_Source(ds, tr, LABEL_SAMPLE_KEYS) for ds, (tr, _) in zip(datasets, splits, strict=True)]
     # validation: the last dataset's held-out episodes (the fine-tune set in joint training)
     val_ds, val_eps = datasets[-1], splits[-1][1]
@@ -543,7 +571,8 @@ def train(cfg: TrainConfig) -> TrainReport:
             "best_score": best_score, "best_epoch": best_epoch, "best_val_loss": best_loss, "config": asdict(cfg)})
     return TrainReport(out, best_dir, last_dir, len(history), best_epoch, best_score, history,
                        len(_epoch_order(sources, cfg, 0)), val_frames,
-                       samples_done / train_seconds if train_seconds else float("nan"))
+                       samples_done / train_seconds if train_seconds else float("nan"),
+                       [list(tr) for tr, _ in splits], list(val_eps))
 
 
 #: The minute-scale preset of ``--quick`` (applied to the fields still at their defaults).
