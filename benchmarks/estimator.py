@@ -16,7 +16,10 @@ log-mel frames (final ones in ``push``, tentative ones in ``step``) and amplitud
 spent on other processes).
 The baseline rows run ``TactileEstimator`` on the 200 ms window ending at each step (what a straightforward
 deployment loop does), in the same run. Training throughput: forward + backward + AdamW step at batch 64 with
-:class:`~vibeact.estimator.losses.TactileLoss`, using all CPUs of this machine (threads as torch sets them).
+:class:`~vibeact.estimator.losses.TactileLoss`, using all CPUs of this machine (threads as torch sets them), for
+today's path (float32, features computed every step) and the training loop's new ones (cached features,
+bfloat16 autocast where the CPU has native bf16), stepping in turn, with their ratios to today's
+(``--training-only`` prints just these rows).
 """
 
 from __future__ import annotations
@@ -153,26 +156,49 @@ def fold_bn_model(model: TactileEstimator) -> TactileEstimator:
     return m
 
 
-def training_throughput(model: TactileEstimator, batches: int) -> float:
+#: Training paths timed side by side: (label, precision, features cached).
+TRAINING_PATHS = (("today: float32, features every step", "float32", False),
+                  ("float32, cached features", "float32", True),
+                  ("bfloat16 autocast, features every step", "bfloat16", False),
+                  ("bfloat16 autocast, cached features", "bfloat16", True))
+
+
+def training_throughput(model: TactileEstimator, batches: int) -> list[tuple[str, float]]:
+    """Windows/s of one training step (forward + backward + AdamW, batch 64) per path of
+    :data:`TRAINING_PATHS`, the paths stepping in turn (round robin) so that a shared machine's load falls on
+    all of them alike; medians over ``batches`` steps after one warm-up step each."""
+    from vibeact.estimator.train import AMPLITUDE, LOGMEL, network
+
     torch.set_num_threads(len(os.sched_getaffinity(0)))
-    model = TactileEstimator("ie_ih", stats=model.stats).train()
-    loss_fn = TactileLoss()
-    opt = torch.optim.AdamW(model.parameters(), lr=3e-4)
+    device = torch.device("cpu")
     g = torch.Generator().manual_seed(0)
     audio = torch.randn(64, schema.NUM_MICROPHONES, WINDOW, generator=g) * 0.02
-    batch = {schema.LABEL_ONSET_KEY: (torch.rand(64, 4, generator=g) < 0.1).float(),
-             schema.LABEL_SLIP_KEY: (torch.rand(64, 4, generator=g) < 0.3).float(),
-             schema.LABEL_SLIP_SPEED_KEY: torch.rand(64, 4, generator=g) * 0.03}
-    ts = []
+    labels = {schema.LABEL_ONSET_KEY: (torch.rand(64, 4, generator=g) < 0.1).float(),
+              schema.LABEL_SLIP_KEY: (torch.rand(64, 4, generator=g) < 0.3).float(),
+              schema.LABEL_SLIP_SPEED_KEY: torch.rand(64, 4, generator=g) * 0.03}
+    raw = {schema.AUDIO_KEY: audio, schema.AUDIO_PAD_KEY: torch.zeros(64, WINDOW, dtype=torch.bool), **labels}
+    with torch.no_grad():
+        logmel, amp = model.features(audio)
+    cached = {LOGMEL: logmel, AMPLITUDE: amp, **labels}  # what the feature cache hands the loop
+    loss_fn = TactileLoss()
+    runs = []
+    for label, precision, use_cache in TRAINING_PATHS:
+        if precision == "bfloat16" and not bf16_matmul_is_fast():
+            continue
+        torch.manual_seed(0)
+        m = TactileEstimator("ie_ih", stats=model.stats).train()
+        runs.append((label, precision, cached if use_cache else raw, m, torch.optim.AdamW(m.parameters(), lr=3e-4),
+                     []))
     for i in range(batches + 1):
-        t0 = time.perf_counter()
-        loss = loss_fn(model(audio), batch)["loss"]
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        if i:
-            ts.append(time.perf_counter() - t0)
-    return 64 / float(np.median(ts))
+        for _, precision, batch, m, opt, ts in runs:
+            t0 = time.perf_counter()
+            loss = loss_fn(network(m, batch, precision, device), batch)["loss"]
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            if i:
+                ts.append(time.perf_counter() - t0)
+    return [(label, 64 / float(np.median(ts))) for label, _, _, _, _, ts in runs]
 
 
 def main() -> None:
@@ -183,6 +209,8 @@ def main() -> None:
     ap.add_argument("--compile", action="store_true", help="also time torch.compile of the batch model")
     ap.add_argument("--against", metavar="STREAMING_PY", help="another streaming.py to time against this one")
     ap.add_argument("--repeats", type=int, default=3, help="alternating runs of --against")
+    ap.add_argument("--training-only", action="store_true", help="only the training-throughput rows")
+    ap.add_argument("--batches", type=int, default=None, help="timed training steps per path (default 8, 3 quick)")
     args = ap.parse_args()
     seconds = 2.0 if args.quick else 6.0
     warmup = 20
@@ -190,6 +218,8 @@ def main() -> None:
     cpu = sorted(all_cpus)[0]
     audio = synthetic_audio(seconds)
     model = make_model(audio)
+    if args.training_only:
+        return print_training(model, args)
     os.sched_setaffinity(0, {cpu})
     torch.set_num_threads(1)
 
@@ -266,9 +296,18 @@ def main() -> None:
                       f"new/old {new / old:.3f}")
 
     os.sched_setaffinity(0, all_cpus)
-    tput = training_throughput(model, 3 if args.quick else 8)
+    print_training(model, args)
+
+
+def print_training(model: TactileEstimator, args) -> None:
+    batches = args.batches or (3 if args.quick else 8)
+    rows = training_throughput(model, batches)
     n = len(os.sched_getaffinity(0))
-    print(f"\ntraining throughput (forward + backward + AdamW, batch 64, {n} CPUs): {tput:,.0f} windows/s")
+    print(f"\ntraining throughput (forward + backward + AdamW, batch 64, ie_ih, {n} CPUs, {batches} steps per path, "
+          "paths in turn; the loop's path: recipes/train_estimator.py --precision=auto --cache_features=true)")
+    base = rows[0][1]
+    for label, tput in rows:
+        print(f"  {label:<42} {tput:8.1f} windows/s  {tput / base:5.2f}x today's")
 
 
 if __name__ == "__main__":

@@ -157,6 +157,73 @@ def test_test_episodes_are_neither_trained_nor_validated_on(labelled, tmp_path):
     assert sorted(kept.val_episodes + kept.train_episodes[0]) == [0, 1, 2]
 
 
+def test_cached_features_train_as_computing_them_every_step(labelled, tmp_path):
+    runs = [train(tiny(labelled, tmp_path / name, precision="float32", cache_features=cache))
+            for name, cache in (("cached", True), ("fresh", False))]
+    cached, fresh = ([h[k] for h in r.history for k in ("train_loss", "val_loss")] for r in runs)
+    np.testing.assert_allclose(cached, fresh, rtol=1e-5)
+
+
+def test_feature_cache_computes_each_window_once():
+    loads: list[list] = []
+
+    def load(keys):
+        loads.append(list(keys))
+        return [{schema.AUDIO_KEY: torch.full((8, 4), float(i)), schema.AUDIO_PAD_KEY: torch.zeros(4, dtype=torch.bool),
+                 schema.LABEL_SLIP_KEY: torch.full((4,), float(i))} for _, i in keys]
+
+    def features(audio, pad):  # a stand-in transform: the window's mean as "log-mel", twice it as amplitude
+        mean = audio.mean(dim=(1, 2))
+        return mean.view(-1, 1, 1, 1).expand(-1, 8, 2, 3), (2 * mean).view(-1, 1, 1).expand(-1, 8, 4)
+
+    cache = train_module.FeatureCache(1 << 20)
+    cpu = torch.device("cpu")
+    first = cache.batch([(0, 3), (0, 5)], load, features, cpu, [schema.LABEL_SLIP_KEY])
+    second = cache.batch([(0, 5), (0, 7), (0, 3)], load, features, cpu, [schema.LABEL_SLIP_KEY])
+    assert loads == [[(0, 3), (0, 5)], [(0, 7)]] and (cache.hits, cache.misses) == (2, 3)
+    assert first[train_module.LOGMEL][:, 0, 0, 0].tolist() == [3.0, 5.0]
+    assert second[train_module.AMPLITUDE][:, 0, 0].tolist() == [10.0, 14.0, 6.0]
+    assert second[schema.LABEL_SLIP_KEY][:, 0].tolist() == [5.0, 7.0, 3.0]
+    full = train_module.FeatureCache(0)  # no room: every window is recomputed, batches stay right
+    full.batch([(0, 1)], load, features, cpu, [schema.LABEL_SLIP_KEY])
+    again = full.batch([(0, 1)], load, features, cpu, [schema.LABEL_SLIP_KEY])
+    assert loads[-2:] == [[(0, 1)], [(0, 1)]] and again[train_module.LOGMEL][0, 0, 0, 0] == 1.0
+
+
+def test_bf16_and_fp32_predictions_agree_within_the_stated_bound():
+    from vibeact.audio.features import compute_feature_stats
+
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(0)
+    gain = 10 ** (torch.rand(8, 8, 1, generator=g) * 2 - 3)  # -60..-20 dB per window and microphone
+    audio = torch.randn(8, 8, 9600, generator=g) * gain
+    model = TactileEstimator("se_ih").eval()
+    model.set_feature_stats(compute_feature_stats([audio]))
+    for mod in model.modules():  # BatchNorm statistics of a trained model, not the identity of a fresh one
+        if isinstance(mod, torch.nn.modules.batchnorm._BatchNorm):
+            c = mod.num_features
+            mod.running_mean.copy_(torch.rand(c, generator=g) * 0.4 - 0.2)
+            mod.running_var.copy_(torch.rand(c, generator=g) * 1.5 + 0.5)
+            mod.weight.data.copy_(torch.rand(c, generator=g) + 0.5)
+            mod.bias.data.copy_(torch.rand(c, generator=g) * 0.2 - 0.1)
+    batch = {schema.AUDIO_KEY: audio, schema.AUDIO_PAD_KEY: torch.zeros(8, 9600, dtype=torch.bool)}
+    cpu = torch.device("cpu")
+    with torch.no_grad():
+        f32 = train_module.network(model, batch, "float32", cpu)
+        bf16 = train_module.network(model, batch, "bfloat16", cpu)
+        plain = model(audio)
+    for key in f32:
+        torch.testing.assert_close(f32[key], plain[key])  # the float32 path is the model's own forward
+        assert bf16[key].dtype == torch.float32  # the loss always sees float32
+        scale = float(f32[key].abs().max())
+        assert float((f32[key] - bf16[key]).abs().max()) <= train_module.BF16_BOUND["relative"] * scale, key
+        assert not torch.equal(f32[key], bf16[key])  # the bfloat16 path did run in bfloat16
+    assert train_module.resolve_precision("float32", cpu) == "float32"
+    assert train_module.resolve_precision("auto", torch.device("cuda")) == "float32"  # the CUDA path stays fp32
+    with pytest.raises(ValueError, match="precision"):
+        train_module.resolve_precision("fp8", cpu)
+
+
 def test_evaluate_scores_labels_and_truth(labelled, tmp_path):
     ds = open_dataset(REPO_ID, labelled)
     model = TactileEstimator("se_sh")

@@ -289,8 +289,13 @@ class TactileEstimator(
                                    expected=f"(B, {schema.NUM_MICROPHONES}, {self.feature_config.window_samples})",
                                    found=str(tuple(audio.shape)))
         logmel, amp = self.features(audio, pad)
+        return self.from_features(logmel, amp)
+
+    def from_features(self, logmel: torch.Tensor, amp: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The network on precomputed features: normalised log-mel (B, 8, T, F) and amplitude scalars (B, 8, 4)
+        (what ``self.features`` returns) → the outputs of :meth:`forward`."""
         emb = self.embeddings(logmel)
-        b, per = audio.shape[0], schema.MICS_PER_FINGER
+        b, per = logmel.shape[0], schema.MICS_PER_FINGER
         emb = emb.view(b, schema.NUM_FINGERS, per, -1)
         amp = amp.view(b, schema.NUM_FINGERS, per, -1)
         if len(self.heads) == 1:

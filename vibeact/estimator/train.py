@@ -45,6 +45,7 @@ Determinism
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -124,6 +125,15 @@ class TrainConfig:
     audio_cache_dir: str | None = None
     #: auto (cuda when available) | cpu | cuda | cuda:N
     device: str = "auto"
+    #: auto (bfloat16 autocast on a CPU with native bf16 matmul, AMX / AVX512-BF16; float32 elsewhere, the
+    #: CUDA path included) | float32 | bfloat16. Validation runs in the same precision.
+    precision: str = "auto"
+    #: keep every window's features (normalised log-mel, amplitude scalars) and labels after their first
+    #: computation and reuse them in later epochs and validations; valid because no augmentation changes a
+    #: window's audio and the feature statistics are fixed for the run
+    cache_features: bool = True
+    #: memory cap of that cache [MiB] (about 39 KiB per window); windows beyond it are recomputed each time
+    feature_cache_mib: int = 4096
     resume: bool = False
     #: stop after this many epochs in this call (time-sliced jobs; resume=True continues the schedule)
     stop_after: int | None = None
@@ -231,15 +241,27 @@ class _Source:
         return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
 
 
-def _batches(sources: list[_Source], order: list[tuple[int, int]], batch_size: int):
+def _load(sources: list[_Source], keys: list[tuple[int, int]]) -> list[dict]:
+    """Samples of ``(source, window)`` keys grouped by source (sources in order, windows in key order)."""
+    samples: list[dict] = []
+    for s, src in enumerate(sources):
+        idx = [i for k, i in keys if k == s]
+        if idx:
+            samples += src.windows.__getitems__(idx)
+    return samples
+
+
+def _batches(sources: list[_Source], order: list[tuple[int, int]], batch_size: int,
+             cache: FeatureCache | None = None, features=None, device: torch.device | None = None):
+    """Training batches of ``order``; with ``cache``, of cached features (``features`` computes missing ones)."""
     for start in range(0, len(order), batch_size):
         chunk = order[start:start + batch_size]
-        samples: list[dict] = []
-        for s, src in enumerate(sources):
-            idx = [i for k, i in chunk if k == s]
-            if idx:
-                samples += src.windows.__getitems__(idx)
-        yield torch.utils.data.default_collate(samples)
+        keys = [(s, i) for s in range(len(sources)) for k, i in chunk if k == s]  # grouped as _load groups
+        if cache is None:
+            yield torch.utils.data.default_collate(_load(sources, keys))
+        else:
+            yield cache.batch(keys, lambda missing: _load(sources, missing), features, device or torch.device("cpu"),
+                              LABEL_SAMPLE_KEYS)
 
 
 def _epoch_order(sources: list[_Source], cfg: TrainConfig, epoch: int) -> list[tuple[int, int]]:
@@ -252,6 +274,81 @@ def _epoch_order(sources: list[_Source], cfg: TrainConfig, epoch: int) -> list[t
 
 def _to(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+PRECISIONS = ("auto", "float32", "bfloat16")
+#: The stated agreement of the bfloat16-autocast network with float32: every output (onset / slip logits,
+#: magnitude) within ``relative`` × its largest float32 magnitude over the batch. Measured 0.4-0.6 % on a
+#: random se_ih model with trained-like BatchNorm statistics and windows at -60..-20 dB (bf16 keeps 8
+#: mantissa bits, 0.4 % per rounding); tested in tests/estimator/test_train.py.
+BF16_BOUND = {"relative": 0.02}
+LOGMEL, AMPLITUDE = "features.logmel", "features.amplitude"
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """``"auto"`` → ``"bfloat16"`` on a CPU with native bf16 matmul, ``"float32"`` elsewhere (CUDA included)."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision {precision!r}: expected one of {PRECISIONS}")
+    if precision != "auto":
+        return precision
+    from vibeact.estimator.streaming import bf16_matmul_is_fast
+
+    return "bfloat16" if device.type == "cpu" and bf16_matmul_is_fast() else "float32"
+
+
+def autocast(precision: str, device: torch.device):
+    """The network's precision context: bfloat16 autocast, or nothing (float32). Features and the loss stay
+    float32 (they run outside it, and the outputs are cast back)."""
+    if precision == "bfloat16":
+        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def network(model: TactileEstimator, batch: dict, precision: str, device: torch.device) -> dict[str, torch.Tensor]:
+    """The model's float32 outputs on a batch of audio, or of cached features (``features.*`` keys)."""
+    if LOGMEL in batch:
+        logmel, amp = batch[LOGMEL], batch[AMPLITUDE]
+    else:
+        logmel, amp = model.features(batch[schema.AUDIO_KEY], batch[schema.AUDIO_PAD_KEY])
+    with autocast(precision, device):
+        out = model.from_features(logmel, amp)
+    return {k: v.float() for k, v in out.items()}
+
+
+class FeatureCache:
+    """Features and labels of windows, by ``(source, window index)``, computed once (``batch``) and reused.
+
+    Valid while no augmentation changes a window's audio and the model's feature statistics stay fixed (both
+    hold for one training run). Entries live on the CPU; ``max_bytes`` caps them, windows past it are
+    recomputed whenever asked for.
+    """
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = max_bytes
+        self.bytes = 0
+        self.entries: dict[tuple[int, int], dict[str, torch.Tensor]] = {}
+        self.hits = self.misses = 0
+
+    def batch(self, keys: list[tuple[int, int]], load, features, device: torch.device,
+              label_keys: Sequence[str]) -> dict[str, torch.Tensor]:
+        """The collated batch of ``keys`` (features under ``features.*``, labels): cached entries as they are,
+        the others loaded with ``load(missing_keys) -> list[sample]`` and featurised with ``features``."""
+        missing = [k for k in keys if k not in self.entries]
+        self.hits, self.misses = self.hits + len(keys) - len(missing), self.misses + len(missing)
+        fresh: dict[tuple[int, int], dict[str, torch.Tensor]] = {}
+        if missing:
+            raw = _to(torch.utils.data.default_collate(load(missing)), device)
+            with torch.no_grad():
+                logmel, amp = features(raw[schema.AUDIO_KEY], raw[schema.AUDIO_PAD_KEY])
+            for j, key in enumerate(missing):
+                entry = {LOGMEL: logmel[j].cpu().clone(), AMPLITUDE: amp[j].cpu().clone(),
+                         **{k: raw[k][j].cpu().clone() for k in label_keys}}
+                fresh[key] = entry
+                size = sum(v.numel() * v.element_size() for v in entry.values())
+                if self.bytes + size <= self.max_bytes:
+                    self.entries[key], self.bytes = entry, self.bytes + size
+        rows = [fresh[k] if k in fresh else self.entries[k] for k in keys]
+        return _to({name: torch.stack([r[name] for r in rows]) for name in rows[0]}, device)
 
 
 # ── evaluation ─────────────────────────────────────────────────────────────────────────────────────────
@@ -296,15 +393,19 @@ def evaluate_all(
     threshold: float = 0.5,
     tolerance: int = 1,
     progress: bool = False,
+    precision: str = "float32",
+    feature_cache: FeatureCache | None = None,
 ) -> Evaluation:
     """Predict every ``frame_stride``-th frame of each episode and score it against labels and truth.
 
     Predictions follow :meth:`TactileEstimator.predict` (``b``, ``e`` above ``threshold``); the slip speed
     scored is the magnitude head clipped to ``[0, m_max]`` on the reference's slipping frames. The truth goes
     through :func:`vibeact.tactile.legacy_vector` with the label run's tactile parameters (as
-    :mod:`vibeact.clone.quality` does).
+    :mod:`vibeact.clone.quality` does). ``precision`` as in :class:`TrainConfig`; ``feature_cache`` (training's
+    validation: the same episodes and stride every call) keeps the windows' features between calls.
     """
     device = torch.device(device)
+    precision = resolve_precision(precision, device)
     episodes = list(range(dataset.num_episodes)) if episodes is None else list(episodes)
     has_truth = all(k in dataset.features for k in schema.TRUTH_KEYS)
     keys = (*LABEL_SAMPLE_KEYS, *(schema.TRUTH_KEYS if has_truth else ()))
@@ -327,10 +428,15 @@ def evaluate_all(
             preds: dict[str, list] = {"onset": [], "slip": [], "speed": []}
             refs: dict[str, list] = {k: [] for k in keys}
             for start in range(0, len(idx), batch_size):
-                batch = _to(torch.utils.data.default_collate(windows.__getitems__(idx[start:start + batch_size])),
-                            device)
-                out = model(batch[schema.AUDIO_KEY], batch[schema.AUDIO_PAD_KEY])
-                loss_sum += float(loss_fn(out, batch)["loss"]) * len(batch[schema.AUDIO_KEY])
+                chunk = idx[start:start + batch_size]
+                if feature_cache is None:
+                    batch = _to(torch.utils.data.default_collate(windows.__getitems__(chunk)), device)
+                else:
+                    batch = feature_cache.batch([(-1, int(i)) for i in chunk],
+                                                lambda missing: windows.__getitems__([i for _, i in missing]),
+                                                model.features, device, keys)
+                out = network(model, batch, precision, device)
+                loss_sum += float(loss_fn(out, batch)["loss"]) * len(chunk)
                 preds["onset"].append((torch.sigmoid(out["onset_logit"]) > threshold).float().cpu().numpy())
                 preds["slip"].append((torch.sigmoid(out["slip_logit"]) > threshold).float().cpu().numpy())
                 preds["speed"].append(out["magnitude"].clamp(0.0, model.m_max).cpu().numpy())
@@ -512,6 +618,9 @@ def train(cfg: TrainConfig) -> TrainReport:
     optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: cosine_factor(step, total_steps))
     loss_fn = TactileLoss()
+    precision = resolve_precision(cfg.precision, device)
+    cache = FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features else None
+    val_cache = FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features else None
     start_epoch, history, best_score, best_epoch, best_loss = 0, [], -math.inf, -1, math.inf
     if resuming:
         st = load_training_state(last_dir, optimizer, scheduler)
@@ -528,16 +637,17 @@ def train(cfg: TrainConfig) -> TrainReport:
         order = _epoch_order(sources, cfg, epoch)
         t0 = time.perf_counter()
         loss_sum, n = 0.0, 0
-        bar = tqdm(_batches(sources, order, cfg.batch_size), total=math.ceil(len(order) / cfg.batch_size),
-                   desc=f"{cfg.stage} epoch {epoch + 1}/{cfg.epochs}", disable=not cfg.progress, leave=False)
+        bar = tqdm(_batches(sources, order, cfg.batch_size, cache, model.features, device),
+                   total=math.ceil(len(order) / cfg.batch_size), desc=f"{cfg.stage} epoch {epoch + 1}/{cfg.epochs}",
+                   disable=not cfg.progress, leave=False)
         for batch in bar:
             batch = _to(batch, device)
-            loss = loss_fn(model(batch[schema.AUDIO_KEY], batch[schema.AUDIO_PAD_KEY]), batch)["loss"]
+            loss = loss_fn(network(model, batch, precision, device), batch)["loss"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             scheduler.step()
-            b = len(batch[schema.AUDIO_KEY])
+            b = len(batch[schema.LABEL_SLIP_KEY])
             loss_sum, n = loss_sum + float(loss.detach()) * b, n + b
             bar.set_postfix(loss=f"{float(loss.detach()):.4f}", lr=f"{scheduler.get_last_lr()[0]:.2e}")
         dt = time.perf_counter() - t0
@@ -547,7 +657,7 @@ def train(cfg: TrainConfig) -> TrainReport:
         if val_eps and ((epoch + 1) % cfg.val_every == 0 or epoch + 1 == cfg.epochs):
             ev = evaluate_all(model, val_ds, val_eps, frame_stride=cfg.val_frame_stride, batch_size=cfg.batch_size,
                               device=device, threshold=cfg.threshold, tolerance=cfg.onset_tolerance,
-                              progress=cfg.progress)
+                              progress=cfg.progress, precision=precision, feature_cache=val_cache)
             val_frames = ev.frames
             row.update({"val_loss": ev.loss, **ev.means(ev.labels), "score": ev.score()})
             if ev.truth is not None:
