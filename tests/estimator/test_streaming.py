@@ -39,20 +39,14 @@ def audio() -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def model(audio) -> TactileEstimator:
+def model(audio, randomize_batchnorm) -> TactileEstimator:
     """Random model with non-trivial BatchNorm statistics, fitted feature statistics, unequal microphone gates,
     and heads rescaled so the probabilities spread over (0, 1) (a fresh model's sit at 0.5 ± 0.02, which would
     make any bound vacuous)."""
     torch.manual_seed(0)
     m = TactileEstimator("ie_ih").eval()
     g = torch.Generator().manual_seed(1)
-    for mod in m.modules():
-        if isinstance(mod, torch.nn.modules.batchnorm._BatchNorm):
-            c = mod.num_features
-            mod.running_mean.copy_(torch.rand(c, generator=g) * 0.4 - 0.2)
-            mod.running_var.copy_(torch.rand(c, generator=g) * 1.5 + 0.5)
-            mod.weight.data.copy_(torch.rand(c, generator=g) + 0.5)
-            mod.bias.data.copy_(torch.rand(c, generator=g) * 0.2 - 0.1)
+    randomize_batchnorm(m, g)
     ends = range(STEP, len(audio), STEP)
     wins = _batch_windows(audio, ends)
     m.set_feature_stats(compute_feature_stats([wins]))

@@ -190,7 +190,7 @@ def test_feature_cache_computes_each_window_once():
     assert loads[-2:] == [[(0, 1)], [(0, 1)]] and again[train_module.LOGMEL][0, 0, 0, 0] == 1.0
 
 
-def test_bf16_and_fp32_predictions_agree_within_the_stated_bound():
+def test_bf16_and_fp32_predictions_agree_within_the_stated_bound(randomize_batchnorm):
     from vibeact.audio.features import compute_feature_stats
 
     torch.manual_seed(0)
@@ -199,13 +199,7 @@ def test_bf16_and_fp32_predictions_agree_within_the_stated_bound():
     audio = torch.randn(8, 8, 9600, generator=g) * gain
     model = TactileEstimator("se_ih").eval()
     model.set_feature_stats(compute_feature_stats([audio]))
-    for mod in model.modules():  # BatchNorm statistics of a trained model, not the identity of a fresh one
-        if isinstance(mod, torch.nn.modules.batchnorm._BatchNorm):
-            c = mod.num_features
-            mod.running_mean.copy_(torch.rand(c, generator=g) * 0.4 - 0.2)
-            mod.running_var.copy_(torch.rand(c, generator=g) * 1.5 + 0.5)
-            mod.weight.data.copy_(torch.rand(c, generator=g) + 0.5)
-            mod.bias.data.copy_(torch.rand(c, generator=g) * 0.2 - 0.1)
+    randomize_batchnorm(model, g)  # BatchNorm statistics of a trained model, not a fresh one's identity
     batch = {schema.AUDIO_KEY: audio, schema.AUDIO_PAD_KEY: torch.zeros(8, 9600, dtype=torch.bool)}
     cpu = torch.device("cpu")
     with torch.no_grad():
