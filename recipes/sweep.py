@@ -162,9 +162,9 @@ def estimator_trial(config: dict[str, Any]) -> None:
     from ray import tune
 
     ablation = _recipe("ablation")
-    cfg = draccus.decode(ablation.AblationConfig, {**config["estimator"], "seed": config["seed"], "progress": False})
-    cfg.output_dir = str(Path(cfg.output_dir) / f"seed{config['seed']}")
-    for stage, report in ablation.train_chain(cfg, config["chain"]):
+    cfg = draccus.decode(ablation.AblationConfig, {**config["estimator"], "progress": False})
+    _, test = ablation.test_split(cfg)
+    for stage, report in ablation.train_chain(cfg, config["chain"], config["seed"], test):
         tune.report({"stage": stage, "best_score": float(report.best_score), "best_epoch": report.best_epoch,
                      "samples_per_s": float(report.samples_per_s), "best_dir": str(report.best_dir)})
 
@@ -283,30 +283,11 @@ def sweep_estimator(cfg: SweepConfig) -> dict[int, dict]:
               for r in results if r.error is not None]
     if failed:
         raise RuntimeError(f"estimator trials failed (rerun with --resume=true): {'; '.join(failed)}")
-    per_seed = {}
-    for s in cfg.seeds:
-        seed_cfg = replace(est, seed=s, output_dir=str(Path(est.output_dir) / f"seed{s}"))
-        per_seed[s] = ablation.score_rows(seed_cfg, ablation.row_checkpoints(seed_cfg.output_dir))[0]
-    print(table1_over_seeds(per_seed, ablation.ROWS))
+    ds, test = ablation.test_split(est)
+    per_seed = {s: ablation.score_rows(est, ablation.row_checkpoints(est.output_dir, s), ds, test) for s in cfg.seeds}
+    print(f"Table 1 over seeds {sorted(per_seed)} (test episodes {test}):")
+    print(ablation.table({row: [per_seed[s][row] for s in sorted(per_seed)] for row in ablation.ROWS}))
     return per_seed
-
-
-def table1_over_seeds(per_seed: dict[int, dict], rows: tuple[str, ...]) -> str:
-    """Table 1's rows, each metric mean ± std over seeds, against the labels and (synthetic data) the truth."""
-    from vibeact.estimator.train import Evaluation
-
-    metrics = ("onset_f1", "slip_f1", "slip_mae_mm_s")
-    head = f"{'row':<10} | " + " ".join(f"{m:>15}" for m in metrics) + " | " + " ".join(f"{m:>15}" for m in metrics)
-    lines = [f"Table 1 over seeds {sorted(per_seed)} (mean ± std): vs labels | vs world truth", head, "-" * len(head)]
-    for row in rows:
-        cells = []
-        for source in ("labels", "truth"):
-            for m in metrics:
-                v = [Evaluation.means(getattr(ev[row], source))[m] for ev in per_seed.values()
-                     if getattr(ev[row], source) is not None]
-                cells.append(f"{np.mean(v):7.3f} ± {np.std(v):5.3f}" if v else f"{'—':>15}")
-        lines.append(f"{row:<10} | " + " ".join(cells[:3]) + " | " + " ".join(cells[3:]))
-    return "\n".join(lines)
 
 
 if __name__ == "__main__":

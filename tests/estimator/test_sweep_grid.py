@@ -14,7 +14,7 @@ from vibeact.data.dataset import open_dataset
 from vibeact.estimator.checkpoint import WEIGHTS_FILE
 
 BUDGET = ["--epochs=1", "--frames_per_episode=4", "--batch_size=4", "--stats_windows=16", "--val_frame_stride=40",
-          "--eval_frame_stride=40", "--val_fraction=0.34", "--device=cpu", "--progress=false", "--seed=0"]
+          "--eval_frame_stride=40", "--val_fraction=0.34", "--device=cpu", "--progress=false"]
 
 
 @pytest.fixture
@@ -35,12 +35,12 @@ def test_estimator_grid_trains_the_ablation_chains_and_tabulates(ray_local, labe
                                           *(f"--estimator.{a[2:]}" for a in [*data, *BUDGET]),
                                           f"--estimator.output_dir={tmp_path / 'grid'}"])
     text = capsys.readouterr().out
-    grid = tmp_path / "grid" / "seed0"
+    grid = tmp_path / "grid" / "seed0"  # ablation.py lays runs out per seed
     for chain in ("pretrain_ie_ih", "finetune_ie_ih", "pretrain_se_sh", "finetune_se_sh", "pretrain_se_ih",
                   "finetune_se_ih", "joint_ie_ih"):
         assert (grid / chain / "best" / WEIGHTS_FILE).is_file(), chain
     assert list(per_seed) == [0] and list(per_seed[0]) == list(ablation.ROWS)
-    assert all(math.isfinite(ev.means(ev.labels)["onset_f1"]) for ev in per_seed[0].values())
+    assert all(math.isfinite(ev.loss) and ev.frames > 0 for ev in per_seed[0].values())
     assert "Table 1 over seeds [0]" in text and all(row in text for row in ablation.ROWS)
 
     # a trial is ablation.py's chain run in this process, weight for weight
@@ -48,7 +48,7 @@ def test_estimator_grid_trains_the_ablation_chains_and_tabulates(ray_local, labe
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as in a Ray worker
     try:
-        [(name, report)] = list(ablation.train_chain(cfg, "joint"))
+        [(name, report)] = list(ablation.train_chain(cfg, "joint", 0, ablation.test_split(cfg)[1]))
     finally:
         torch.set_num_threads(threads)
     assert name == "joint IE+IH"

@@ -13,6 +13,8 @@ from safetensors.torch import load_file
 
 from vibeact import schema
 from vibeact.data.dataset import open_dataset
+from vibeact.errors import VibeactDataError
+from vibeact.estimator import train as train_module
 from vibeact.estimator.model import TactileEstimator
 from vibeact.estimator.train import (
     OPTIMIZER_FILE,
@@ -23,7 +25,9 @@ from vibeact.estimator.train import (
     evaluate,
     evaluate_all,
     quick,
+    require_validation_events,
     train,
+    validation_support,
 )
 
 REPO_ID = "test/train"
@@ -112,6 +116,106 @@ def test_joint_trains_on_both_datasets(labelled, tmp_path):
                finetune_dataset=DatasetConfig(REPO_ID, str(labelled)))
     one = tiny(labelled, tmp_path / "one", epochs=1)
     assert train(cfg).train_frames_per_epoch == 2 * train(one).train_frames_per_epoch
+
+
+def test_training_refuses_a_validation_split_without_events(labelled, tmp_path, monkeypatch):
+    ds = open_dataset(REPO_ID, labelled)
+    val = [2]
+    onsets, slipping = validation_support(ds, val, 1)
+    # a naive count over the label columns: rising edges of every finger's onset pulses, slipping frames
+    c = ds.columns([schema.LABEL_ONSET_KEY, schema.LABEL_SLIP_KEY], val)
+    on = c[schema.LABEL_ONSET_KEY] > 0.5
+    assert onsets == int(on[0].sum() + (on[1:] & ~on[:-1]).sum()) > 0
+    assert slipping == int((c[schema.LABEL_SLIP_KEY] > 0.5).sum()) > 0
+
+    class Quiet:  # a validation episode in which no finger ever touches anything
+        root = "quiet/dataset"
+
+        def columns(self, keys, episodes):
+            return {k: np.zeros((50, schema.NUM_FINGERS)) for k in keys}
+
+    with pytest.raises(VibeactDataError, match="quiet/dataset.*hold no onset event and no slipping frame"):
+        require_validation_events(Quiet(), [0])
+    require_validation_events(Quiet(), [])  # no validation split at all: nothing to refuse (best = last)
+    # train() asks before it trains: nothing is written
+    monkeypatch.setattr(train_module, "validation_support", lambda *a: (0, 0))
+    with pytest.raises(VibeactDataError, match="hold no onset event"):
+        train(tiny(labelled, tmp_path / "run"))
+    assert not (tmp_path / "run" / "best").exists() and not (tmp_path / "run" / "last").exists()
+
+
+def test_test_episodes_are_neither_trained_nor_validated_on(labelled, tmp_path):
+    cfg = tiny(labelled, tmp_path / "held", epochs=1, test_dataset=DatasetConfig(REPO_ID, str(labelled)),
+               test_episodes=[1])
+    report = train(cfg)
+    assert 1 not in report.val_episodes and all(1 not in eps for eps in report.train_episodes)
+    assert sorted(report.val_episodes + report.train_episodes[0]) == [0, 2]
+    # another dataset than the test dataset keeps all its episodes
+    other = tiny(labelled, tmp_path / "other", epochs=1, test_dataset=DatasetConfig(REPO_ID, "/elsewhere"),
+                 test_episodes=[1])
+    kept = train(other)
+    assert sorted(kept.val_episodes + kept.train_episodes[0]) == [0, 1, 2]
+
+
+def test_cached_features_train_as_computing_them_every_step(labelled, tmp_path):
+    runs = [train(tiny(labelled, tmp_path / name, precision="float32", cache_features=cache))
+            for name, cache in (("cached", True), ("fresh", False))]
+    cached, fresh = ([h[k] for h in r.history for k in ("train_loss", "val_loss")] for r in runs)
+    np.testing.assert_allclose(cached, fresh, rtol=1e-5)
+
+
+def test_feature_cache_computes_each_window_once():
+    loads: list[list] = []
+
+    def load(keys):
+        loads.append(list(keys))
+        return [{schema.AUDIO_KEY: torch.full((8, 4), float(i)), schema.AUDIO_PAD_KEY: torch.zeros(4, dtype=torch.bool),
+                 schema.LABEL_SLIP_KEY: torch.full((4,), float(i))} for _, i in keys]
+
+    def features(audio, pad):  # a stand-in transform: the window's mean as "log-mel", twice it as amplitude
+        mean = audio.mean(dim=(1, 2))
+        return mean.view(-1, 1, 1, 1).expand(-1, 8, 2, 3), (2 * mean).view(-1, 1, 1).expand(-1, 8, 4)
+
+    cache = train_module.FeatureCache(1 << 20)
+    cpu = torch.device("cpu")
+    first = cache.batch([(0, 3), (0, 5)], load, features, cpu, [schema.LABEL_SLIP_KEY])
+    second = cache.batch([(0, 5), (0, 7), (0, 3)], load, features, cpu, [schema.LABEL_SLIP_KEY])
+    assert loads == [[(0, 3), (0, 5)], [(0, 7)]] and (cache.hits, cache.misses) == (2, 3)
+    assert first[train_module.LOGMEL][:, 0, 0, 0].tolist() == [3.0, 5.0]
+    assert second[train_module.AMPLITUDE][:, 0, 0].tolist() == [10.0, 14.0, 6.0]
+    assert second[schema.LABEL_SLIP_KEY][:, 0].tolist() == [5.0, 7.0, 3.0]
+    full = train_module.FeatureCache(0)  # no room: every window is recomputed, batches stay right
+    full.batch([(0, 1)], load, features, cpu, [schema.LABEL_SLIP_KEY])
+    again = full.batch([(0, 1)], load, features, cpu, [schema.LABEL_SLIP_KEY])
+    assert loads[-2:] == [[(0, 1)], [(0, 1)]] and again[train_module.LOGMEL][0, 0, 0, 0] == 1.0
+
+
+def test_bf16_and_fp32_predictions_agree_within_the_stated_bound(randomize_batchnorm):
+    from vibeact.audio.features import compute_feature_stats
+
+    torch.manual_seed(0)
+    g = torch.Generator().manual_seed(0)
+    gain = 10 ** (torch.rand(8, 8, 1, generator=g) * 2 - 3)  # -60..-20 dB per window and microphone
+    audio = torch.randn(8, 8, 9600, generator=g) * gain
+    model = TactileEstimator("se_ih").eval()
+    model.set_feature_stats(compute_feature_stats([audio]))
+    randomize_batchnorm(model, g)  # BatchNorm statistics of a trained model, not a fresh one's identity
+    batch = {schema.AUDIO_KEY: audio, schema.AUDIO_PAD_KEY: torch.zeros(8, 9600, dtype=torch.bool)}
+    cpu = torch.device("cpu")
+    with torch.no_grad():
+        f32 = train_module.network(model, batch, "float32", cpu)
+        bf16 = train_module.network(model, batch, "bfloat16", cpu)
+        plain = model(audio)
+    for key in f32:
+        torch.testing.assert_close(f32[key], plain[key])  # the float32 path is the model's own forward
+        assert bf16[key].dtype == torch.float32  # the loss always sees float32
+        scale = float(f32[key].abs().max())
+        assert float((f32[key] - bf16[key]).abs().max()) <= train_module.BF16_BOUND["relative"] * scale, key
+        assert not torch.equal(f32[key], bf16[key])  # the bfloat16 path did run in bfloat16
+    assert train_module.resolve_precision("float32", cpu) == "float32"
+    assert train_module.resolve_precision("auto", torch.device("cuda")) == "float32"  # the CUDA path stays fp32
+    with pytest.raises(ValueError, match="precision"):
+        train_module.resolve_precision("fp8", cpu)
 
 
 def test_evaluate_scores_labels_and_truth(labelled, tmp_path):

@@ -26,7 +26,11 @@ Normalisation
 
 Checkpoints (``output_dir``)
     ``best/``  ``save_pretrained`` of the epoch with the highest validation score
-               ``mean onset F1 + mean slip F1`` (vs labels, per finger means; ties: the earlier epoch)
+               :func:`vibeact.metrics.selection_score` (pooled onset F1 + pooled slip F1 vs labels, which a
+               constant predictor cannot win; ties: the lower validation loss, then the earlier epoch). The
+               validation frames must hold onset events or slipping frames; a run whose validation split
+               holds none is refused before it trains. Without a validation split (``val_fraction=0``) the
+               last epoch is the best.
     ``last/``  ``save_pretrained`` of the last finished epoch, plus ``training_state.json`` (epoch, step,
                scheduler state, optimizer hyper-parameters, history, best score) and
                ``optimizer.safetensors`` (the AdamW moments). No pickle anywhere: ``resume=True`` reads
@@ -41,6 +45,7 @@ Determinism
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -58,7 +63,7 @@ from vibeact.data.training import AudioWindowDataset, split_episodes
 from vibeact.errors import VibeactDataError
 from vibeact.estimator.losses import TactileLoss
 from vibeact.estimator.model import VARIANTS, TactileEstimator
-from vibeact.metrics import FingerScores, score_table
+from vibeact.metrics import FingerScores, fmt, rising_edges, score_table, selection_score, summarize
 
 STAGES = ("pretrain", "finetune", "joint")
 #: The paper's learning rates per stage.
@@ -87,6 +92,10 @@ class TrainConfig:
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     #: joint only: the fine-tune set trained together with ``dataset``
     finetune_dataset: DatasetConfig | None = None
+    #: episodes of ``test_dataset`` that neither training nor validation may see (the test episodes a recipe
+    #: reports); applied to every training dataset that is ``test_dataset``
+    test_episodes: list[int] | None = None
+    test_dataset: DatasetConfig | None = None
     #: finetune: checkpoint folder or Hub id to start from
     init_from: str | None = None
     #: ie_ih (the paper's model) | se_ih | se_sh; ignored by finetune (the checkpoint's variant)
@@ -116,6 +125,15 @@ class TrainConfig:
     audio_cache_dir: str | None = None
     #: auto (cuda when available) | cpu | cuda | cuda:N
     device: str = "auto"
+    #: auto (bfloat16 autocast on a CPU with native bf16 matmul, AMX / AVX512-BF16; float32 elsewhere, the
+    #: CUDA path included) | float32 | bfloat16. Validation runs in the same precision.
+    precision: str = "auto"
+    #: keep every window's features (normalised log-mel, amplitude scalars) and labels after their first
+    #: computation and reuse them in later epochs and validations; valid because no augmentation changes a
+    #: window's audio and the feature statistics are fixed for the run
+    cache_features: bool = True
+    #: memory cap of that cache [MiB] (about 39 KiB per window); windows beyond it are recomputed each time
+    feature_cache_mib: int = 4096
     resume: bool = False
     #: stop after this many epochs in this call (time-sliced jobs; resume=True continues the schedule)
     stop_after: int | None = None
@@ -137,17 +155,25 @@ class TrainReport:
     train_frames_per_epoch: int
     val_frames: int
     samples_per_s: float
+    #: per training dataset: the episodes trained on; and the validation episodes (of the last dataset)
+    train_episodes: list[list[int]] = field(default_factory=list)
+    val_episodes: list[int] = field(default_factory=list)
 
     def table(self) -> str:
-        head = f"{'epoch':>5} {'lr':>9} {'train loss':>10} {'val loss':>9} {'onset F1':>9} {'slip F1':>8} " \
-               f"{'MAE mm/s':>9} {'samples/s':>9}"
+        head = (f"{'epoch':>5} {'lr':>9} {'train loss':>10} {'val loss':>9} {'onset F1':>9} {'slip F1':>8} "
+                f"{'MAE mm/s':>9} {'score':>6} {'samples/s':>9}")
         rows = [head, "-" * len(head)]
         for h in self.history:
-            val = (f"{h['val_loss']:9.4f} {h['onset_f1']:9.3f} {h['slip_f1']:8.3f} {h['slip_mae_mm_s']:9.2f}"
-                   if "val_loss" in h else f"{'':>9} {'':>9} {'':>8} {'':>9}")
+            val = (f"{h['val_loss']:9.4f} {fmt(h['onset_f1_pooled'], 9)} {fmt(h['slip_f1_pooled'], 8)} "
+                   f"{fmt(h['slip_mae_pooled_mm_s'], 9, 2)} {fmt(h['score'], 6)}"
+                   if "val_loss" in h else f"{'':>9} {'':>9} {'':>8} {'':>9} {'':>6}")
             rows.append(f"{h['epoch']:>5} {h['lr']:9.2e} {h['train_loss']:10.4f} {val} {h['samples_per_s']:9.1f}")
-        rows.append(f"best epoch {self.best_epoch} (score {self.best_score:.3f} = mean onset F1 + mean slip F1); "
-                    f"{self.train_frames_per_epoch} training frames/epoch, {self.val_frames} validation frames")
+        support = next((h for h in self.history if "onset_events" in h), None)
+        rows.append("validation scores vs labels, pooled over fingers"
+                    + (f" (support: {support['onset_events']} onset events, {support['slipping_frames']} slipping "
+                       "frames)" if support else ""))
+        rows.append(f"best epoch {self.best_epoch} (score {fmt(self.best_score)} = pooled onset F1 + pooled slip "
+                    f"F1); {self.train_frames_per_epoch} training frames/epoch, {self.val_frames} validation frames")
         return "\n".join(rows)
 
 
@@ -170,6 +196,13 @@ def open_config_dataset(cfg: DatasetConfig, audio_cache_dir: str | Path | None) 
         raise VibeactDataError("dataset has no labels", file=ds.root, field=schema.LABEL_ONSET_KEY,
                                expected="a labelled dataset (vibeact label)")
     return ds
+
+
+def same_dataset(a: DatasetConfig, b: DatasetConfig) -> bool:
+    """Whether two dataset configs name the same dataset (repo id, resolved root, revision)."""
+    def root(c: DatasetConfig) -> str | None:
+        return str(Path(c.root).resolve()) if c.root else None
+    return (a.repo_id, root(a), a.revision) == (b.repo_id, root(b), b.revision)
 
 
 def label_params(ds: VibeactDataset) -> tactile.TactileParams:
@@ -208,15 +241,27 @@ class _Source:
         return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
 
 
-def _batches(sources: list[_Source], order: list[tuple[int, int]], batch_size: int):
+def _load(sources: list[_Source], keys: list[tuple[int, int]]) -> list[dict]:
+    """Samples of ``(source, window)`` keys grouped by source (sources in order, windows in key order)."""
+    samples: list[dict] = []
+    for s, src in enumerate(sources):
+        idx = [i for k, i in keys if k == s]
+        if idx:
+            samples += src.windows.__getitems__(idx)
+    return samples
+
+
+def _batches(sources: list[_Source], order: list[tuple[int, int]], batch_size: int,
+             cache: FeatureCache | None = None, features=None, device: torch.device | None = None):
+    """Training batches of ``order``; with ``cache``, of cached features (``features`` computes missing ones)."""
     for start in range(0, len(order), batch_size):
         chunk = order[start:start + batch_size]
-        samples: list[dict] = []
-        for s, src in enumerate(sources):
-            idx = [i for k, i in chunk if k == s]
-            if idx:
-                samples += src.windows.__getitems__(idx)
-        yield torch.utils.data.default_collate(samples)
+        keys = [(s, i) for s in range(len(sources)) for k, i in chunk if k == s]  # grouped as _load groups
+        if cache is None:
+            yield torch.utils.data.default_collate(_load(sources, keys))
+        else:
+            yield cache.batch(keys, lambda missing: _load(sources, missing), features, device or torch.device("cpu"),
+                              LABEL_SAMPLE_KEYS)
 
 
 def _epoch_order(sources: list[_Source], cfg: TrainConfig, epoch: int) -> list[tuple[int, int]]:
@@ -229,6 +274,81 @@ def _epoch_order(sources: list[_Source], cfg: TrainConfig, epoch: int) -> list[t
 
 def _to(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+PRECISIONS = ("auto", "float32", "bfloat16")
+#: The stated agreement of the bfloat16-autocast network with float32: every output (onset / slip logits,
+#: magnitude) within ``relative`` × its largest float32 magnitude over the batch. Measured 0.4-0.6 % on a
+#: random se_ih model with trained-like BatchNorm statistics and windows at -60..-20 dB (bf16 keeps 8
+#: mantissa bits, 0.4 % per rounding); tested in tests/estimator/test_train.py.
+BF16_BOUND = {"relative": 0.02}
+LOGMEL, AMPLITUDE = "features.logmel", "features.amplitude"
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """``"auto"`` → ``"bfloat16"`` on a CPU with native bf16 matmul, ``"float32"`` elsewhere (CUDA included)."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision {precision!r}: expected one of {PRECISIONS}")
+    if precision != "auto":
+        return precision
+    from vibeact.estimator.streaming import bf16_matmul_is_fast
+
+    return "bfloat16" if device.type == "cpu" and bf16_matmul_is_fast() else "float32"
+
+
+def autocast(precision: str, device: torch.device):
+    """The network's precision context: bfloat16 autocast, or nothing (float32). Features and the loss stay
+    float32 (they run outside it, and the outputs are cast back)."""
+    if precision == "bfloat16":
+        return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def network(model: TactileEstimator, batch: dict, precision: str, device: torch.device) -> dict[str, torch.Tensor]:
+    """The model's float32 outputs on a batch of audio, or of cached features (``features.*`` keys)."""
+    if LOGMEL in batch:
+        logmel, amp = batch[LOGMEL], batch[AMPLITUDE]
+    else:
+        logmel, amp = model.features(batch[schema.AUDIO_KEY], batch[schema.AUDIO_PAD_KEY])
+    with autocast(precision, device):
+        out = model.from_features(logmel, amp)
+    return {k: v.float() for k, v in out.items()}
+
+
+class FeatureCache:
+    """Features and labels of windows, by ``(source, window index)``, computed once (``batch``) and reused.
+
+    Valid while no augmentation changes a window's audio and the model's feature statistics stay fixed (both
+    hold for one training run). Entries live on the CPU; ``max_bytes`` caps them, windows past it are
+    recomputed whenever asked for.
+    """
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = max_bytes
+        self.bytes = 0
+        self.entries: dict[tuple[int, int], dict[str, torch.Tensor]] = {}
+        self.hits = self.misses = 0
+
+    def batch(self, keys: list[tuple[int, int]], load, features, device: torch.device,
+              label_keys: Sequence[str]) -> dict[str, torch.Tensor]:
+        """The collated batch of ``keys`` (features under ``features.*``, labels): cached entries as they are,
+        the others loaded with ``load(missing_keys) -> list[sample]`` and featurised with ``features``."""
+        missing = [k for k in keys if k not in self.entries]
+        self.hits, self.misses = self.hits + len(keys) - len(missing), self.misses + len(missing)
+        fresh: dict[tuple[int, int], dict[str, torch.Tensor]] = {}
+        if missing:
+            raw = _to(torch.utils.data.default_collate(load(missing)), device)
+            with torch.no_grad():
+                logmel, amp = features(raw[schema.AUDIO_KEY], raw[schema.AUDIO_PAD_KEY])
+            for j, key in enumerate(missing):
+                entry = {LOGMEL: logmel[j].cpu().clone(), AMPLITUDE: amp[j].cpu().clone(),
+                         **{k: raw[k][j].cpu().clone() for k in label_keys}}
+                fresh[key] = entry
+                size = sum(v.numel() * v.element_size() for v in entry.values())
+                if self.bytes + size <= self.max_bytes:
+                    self.entries[key], self.bytes = entry, self.bytes + size
+        rows = [fresh[k] if k in fresh else self.entries[k] for k in keys]
+        return _to({name: torch.stack([r[name] for r in rows]) for name in rows[0]}, device)
 
 
 # ── evaluation ─────────────────────────────────────────────────────────────────────────────────────────
@@ -246,15 +366,12 @@ class Evaluation:
 
     @staticmethod
     def means(scores: list[FingerScores]) -> dict[str, float]:
-        mae = [s.slip_mae_mm_s for s in scores if s.slipping_frames]
-        return {"onset_f1": float(np.mean([s.onset_f1 for s in scores])),
-                "slip_f1": float(np.mean([s.slip_f1 for s in scores])),
-                "slip_mae_mm_s": float(np.mean(mae)) if mae else float("nan")}
+        """:func:`vibeact.metrics.summarize` as a dict (means over defined fingers, pooled scores, support)."""
+        return summarize(scores).as_dict()
 
     def score(self) -> float:
-        """The checkpoint-selection score: mean onset F1 + mean slip F1 vs labels."""
-        m = self.means(self.labels)
-        return m["onset_f1"] + m["slip_f1"]
+        """The checkpoint-selection score vs labels (:func:`vibeact.metrics.selection_score`)."""
+        return selection_score(self.labels)
 
     def table(self, title: str = "") -> str:
         what = f"{self.frames} frames" + (f", every {self.frame_stride}th frame" if self.frame_stride > 1 else "")
@@ -276,15 +393,19 @@ def evaluate_all(
     threshold: float = 0.5,
     tolerance: int = 1,
     progress: bool = False,
+    precision: str = "float32",
+    feature_cache: FeatureCache | None = None,
 ) -> Evaluation:
     """Predict every ``frame_stride``-th frame of each episode and score it against labels and truth.
 
     Predictions follow :meth:`TactileEstimator.predict` (``b``, ``e`` above ``threshold``); the slip speed
     scored is the magnitude head clipped to ``[0, m_max]`` on the reference's slipping frames. The truth goes
     through :func:`vibeact.tactile.legacy_vector` with the label run's tactile parameters (as
-    :mod:`vibeact.clone.quality` does).
+    :mod:`vibeact.clone.quality` does). ``precision`` as in :class:`TrainConfig`; ``feature_cache`` (training's
+    validation: the same episodes and stride every call) keeps the windows' features between calls.
     """
     device = torch.device(device)
+    precision = resolve_precision(precision, device)
     episodes = list(range(dataset.num_episodes)) if episodes is None else list(episodes)
     has_truth = all(k in dataset.features for k in schema.TRUTH_KEYS)
     keys = (*LABEL_SAMPLE_KEYS, *(schema.TRUTH_KEYS if has_truth else ()))
@@ -307,10 +428,15 @@ def evaluate_all(
             preds: dict[str, list] = {"onset": [], "slip": [], "speed": []}
             refs: dict[str, list] = {k: [] for k in keys}
             for start in range(0, len(idx), batch_size):
-                batch = _to(torch.utils.data.default_collate(windows.__getitems__(idx[start:start + batch_size])),
-                            device)
-                out = model(batch[schema.AUDIO_KEY], batch[schema.AUDIO_PAD_KEY])
-                loss_sum += float(loss_fn(out, batch)["loss"]) * len(batch[schema.AUDIO_KEY])
+                chunk = idx[start:start + batch_size]
+                if feature_cache is None:
+                    batch = _to(torch.utils.data.default_collate(windows.__getitems__(chunk)), device)
+                else:
+                    batch = feature_cache.batch([(-1, int(i)) for i in chunk],
+                                                lambda missing: windows.__getitems__([i for _, i in missing]),
+                                                model.features, device, keys)
+                out = network(model, batch, precision, device)
+                loss_sum += float(loss_fn(out, batch)["loss"]) * len(chunk)
                 preds["onset"].append((torch.sigmoid(out["onset_logit"]) > threshold).float().cpu().numpy())
                 preds["slip"].append((torch.sigmoid(out["slip_logit"]) > threshold).float().cpu().numpy())
                 preds["speed"].append(out["magnitude"].clamp(0.0, model.m_max).cpu().numpy())
@@ -388,6 +514,31 @@ def load_training_state(folder: Path, optimizer: torch.optim.Optimizer, schedule
 # ── training ───────────────────────────────────────────────────────────────────────────────────────────
 
 
+def validation_support(ds: VibeactDataset, episodes: Sequence[int], frame_stride: int = 1) -> tuple[int, int]:
+    """(onset events, slipping frames) of the labels on the frames validation scores (every
+    ``frame_stride``-th frame of each episode, as :func:`evaluate_all` takes them), all fingers."""
+    onsets = slipping = 0
+    step = max(1, frame_stride)
+    for ep in episodes:
+        c = ds.columns([schema.LABEL_ONSET_KEY, schema.LABEL_SLIP_KEY], [ep])
+        onset, slip = c[schema.LABEL_ONSET_KEY][::step] > 0.5, c[schema.LABEL_SLIP_KEY][::step] > 0.5
+        onsets += sum(len(rising_edges(onset[:, f])) for f in range(onset.shape[1]))
+        slipping += int(slip.sum())
+    return onsets, slipping
+
+
+def require_validation_events(ds: VibeactDataset, episodes: Sequence[int], frame_stride: int = 1) -> None:
+    """Refuse a validation split whose scored frames hold no onset event and no slipping frame: every
+    checkpoint would score the same and a model that predicts nothing could be kept."""
+    if episodes and validation_support(ds, episodes, frame_stride) == (0, 0):
+        raise VibeactDataError(
+            f"the validation episodes {list(episodes)} hold no onset event and no slipping frame"
+            + (f" on every {frame_stride}th frame" if frame_stride > 1 else ""), file=ds.root,
+            field=f"{schema.LABEL_ONSET_KEY}, {schema.LABEL_SLIP_KEY}",
+            expected="validation frames with contact events to choose a checkpoint on (raise val_fraction, "
+                     "lower val_frame_stride, or record more contact)", found="none")
+
+
 def _fit_stats(sources: list[_Source], cfg: TrainConfig) -> FeatureStats:
     rng = np.random.default_rng([cfg.seed, 10_000])
     order = [(s, int(i)) for s, src in enumerate(sources) for i in range(len(src.windows))]
@@ -395,6 +546,27 @@ def _fit_stats(sources: list[_Source], cfg: TrainConfig) -> FeatureStats:
     chosen = [order[i] for i in sorted(pick)]
     return compute_feature_stats(_batches(sources, chosen, cfg.batch_size), progress=cfg.progress,
                                  max_batches=None)
+
+
+def better(score: float, loss: float, best_score: float, best_loss: float) -> bool:
+    """Whether a validation result beats the best so far: a higher selection score, or the same score at a
+    lower validation loss (the earlier epoch wins a full tie)."""
+    if math.isnan(score):
+        return False
+    return score > best_score or (score == best_score and loss < best_loss)
+
+
+def _trainable_episodes(cfg: TrainConfig, spec: DatasetConfig, ds: VibeactDataset) -> list[int]:
+    """The dataset's episodes less the test episodes when it is the test dataset."""
+    episodes = list(range(ds.num_episodes))
+    if not cfg.test_episodes or cfg.test_dataset is None or not same_dataset(spec, cfg.test_dataset):
+        return episodes
+    bad = [e for e in cfg.test_episodes if not 0 <= e < ds.num_episodes]
+    if bad:
+        raise VibeactDataError("test episodes out of range", file=ds.root, episode=bad[0], field="test_episodes",
+                               expected=f"0 <= episode < {ds.num_episodes}")
+    held = set(cfg.test_episodes)
+    return [e for e in episodes if e not in held]
 
 
 def train(cfg: TrainConfig) -> TrainReport:
@@ -417,10 +589,12 @@ def train(cfg: TrainConfig) -> TrainReport:
     # data: episode-level splits of every training dataset
     specs = [cfg.dataset] + ([cfg.finetune_dataset] if cfg.stage == "joint" else [])
     datasets = [open_config_dataset(d, cache) for d in specs]
-    splits = [split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed) for ds in datasets]
+    splits = [split_episodes(_trainable_episodes(cfg, spec, ds), cfg.val_fraction, cfg.seed)
+              for spec, ds in zip(specs, datasets, strict=True)]
     sources = [_Source(ds, tr, LABEL_SAMPLE_KEYS) for ds, (tr, _) in zip(datasets, splits, strict=True)]
     # validation: the last dataset's held-out episodes (the fine-tune set in joint training)
     val_ds, val_eps = datasets[-1], splits[-1][1]
+    require_validation_events(val_ds, val_eps, cfg.val_frame_stride)
 
     # model
     resuming = cfg.resume and (last_dir / STATE_FILE).exists()
@@ -444,11 +618,15 @@ def train(cfg: TrainConfig) -> TrainReport:
     optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: cosine_factor(step, total_steps))
     loss_fn = TactileLoss()
-    start_epoch, history, best_score, best_epoch = 0, [], -math.inf, -1
+    precision = resolve_precision(cfg.precision, device)
+    cache = FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features else None
+    val_cache = FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features else None
+    start_epoch, history, best_score, best_epoch, best_loss = 0, [], -math.inf, -1, math.inf
     if resuming:
         st = load_training_state(last_dir, optimizer, scheduler)
         start_epoch, history = int(st["epoch"]), list(st["history"])
         best_score, best_epoch = float(st["best_score"]), int(st["best_epoch"])
+        best_loss = float(st.get("best_val_loss", math.inf))
 
     from tqdm.auto import tqdm
 
@@ -459,16 +637,17 @@ def train(cfg: TrainConfig) -> TrainReport:
         order = _epoch_order(sources, cfg, epoch)
         t0 = time.perf_counter()
         loss_sum, n = 0.0, 0
-        bar = tqdm(_batches(sources, order, cfg.batch_size), total=math.ceil(len(order) / cfg.batch_size),
-                   desc=f"{cfg.stage} epoch {epoch + 1}/{cfg.epochs}", disable=not cfg.progress, leave=False)
+        bar = tqdm(_batches(sources, order, cfg.batch_size, cache, model.features, device),
+                   total=math.ceil(len(order) / cfg.batch_size), desc=f"{cfg.stage} epoch {epoch + 1}/{cfg.epochs}",
+                   disable=not cfg.progress, leave=False)
         for batch in bar:
             batch = _to(batch, device)
-            loss = loss_fn(model(batch[schema.AUDIO_KEY], batch[schema.AUDIO_PAD_KEY]), batch)["loss"]
+            loss = loss_fn(network(model, batch, precision, device), batch)["loss"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             scheduler.step()
-            b = len(batch[schema.AUDIO_KEY])
+            b = len(batch[schema.LABEL_SLIP_KEY])
             loss_sum, n = loss_sum + float(loss.detach()) * b, n + b
             bar.set_postfix(loss=f"{float(loss.detach()):.4f}", lr=f"{scheduler.get_last_lr()[0]:.2e}")
         dt = time.perf_counter() - t0
@@ -478,13 +657,13 @@ def train(cfg: TrainConfig) -> TrainReport:
         if val_eps and ((epoch + 1) % cfg.val_every == 0 or epoch + 1 == cfg.epochs):
             ev = evaluate_all(model, val_ds, val_eps, frame_stride=cfg.val_frame_stride, batch_size=cfg.batch_size,
                               device=device, threshold=cfg.threshold, tolerance=cfg.onset_tolerance,
-                              progress=cfg.progress)
+                              progress=cfg.progress, precision=precision, feature_cache=val_cache)
             val_frames = ev.frames
             row.update({"val_loss": ev.loss, **ev.means(ev.labels), "score": ev.score()})
             if ev.truth is not None:
                 row.update({f"truth_{k}": v for k, v in ev.means(ev.truth).items()})
-            if ev.score() > best_score or best_epoch < 0:
-                best_score, best_epoch = ev.score(), epoch + 1
+            if better(ev.score(), ev.loss, best_score, best_loss) or best_epoch < 0:
+                best_score, best_epoch, best_loss = ev.score(), epoch + 1, ev.loss
                 model.save_pretrained(best_dir)
         elif not val_eps:
             best_epoch, best_score = epoch + 1, float("nan")  # no validation split: best = last
@@ -493,16 +672,17 @@ def train(cfg: TrainConfig) -> TrainReport:
         if cfg.progress:
             msg = f"epoch {epoch + 1}: train loss {row['train_loss']:.4f}"
             if "val_loss" in row:
-                msg += (f", val loss {row['val_loss']:.4f}, onset F1 {row['onset_f1']:.3f}, slip F1 "
-                        f"{row['slip_f1']:.3f}, MAE {row['slip_mae_mm_s']:.2f} mm/s")
+                msg += (f", val loss {row['val_loss']:.4f}, pooled onset F1 {fmt(row['onset_f1_pooled'])}, slip F1 "
+                        f"{fmt(row['slip_f1_pooled'])}, MAE {fmt(row['slip_mae_pooled_mm_s'], digits=2)} mm/s")
             tqdm.write(msg)
         model.save_pretrained(last_dir)
         save_training_state(last_dir, optimizer, scheduler, {
             "epoch": epoch + 1, "step": int(scheduler.last_epoch), "stage": cfg.stage, "history": history,
-            "best_score": best_score, "best_epoch": best_epoch, "config": asdict(cfg)})
+            "best_score": best_score, "best_epoch": best_epoch, "best_val_loss": best_loss, "config": asdict(cfg)})
     return TrainReport(out, best_dir, last_dir, len(history), best_epoch, best_score, history,
                        len(_epoch_order(sources, cfg, 0)), val_frames,
-                       samples_done / train_seconds if train_seconds else float("nan"))
+                       samples_done / train_seconds if train_seconds else float("nan"),
+                       [list(tr) for tr, _ in splits], list(val_eps))
 
 
 #: The minute-scale preset of ``--quick`` (applied to the fields still at their defaults).
