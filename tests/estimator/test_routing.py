@@ -19,7 +19,7 @@ PER = schema.MICS_PER_FINGER
 
 def _model(variant: str) -> TactileEstimator:
     torch.manual_seed(0)
-    arch = Architecture(conv_channels=(8, 16, 16), temporal_channels=(32, 16), fusion_dim=16, magnitude_hidden=8)
+    arch = Architecture(conv_channels=(8, 16, 16), temporal_channels=(32, 16), fusion_dim=16)
     model = TactileEstimator(variant, architecture=arch).eval()
     with torch.no_grad():  # gates away from 0.5 and unequal, so a swapped gate shows
         model.gate_logits.copy_(torch.linspace(-1.0, 1.0, schema.NUM_MICROPHONES))

@@ -147,7 +147,7 @@ class RunRecorder:
     def leftover_message(final: Path) -> str:
         tmp = partial_dir(final)
         holder = current_holder(final)
-        if holder is not None:
+        if holder is not None and holder.pid != os.getpid():  # this process's own lock (the caller's) is no run
             return f"{tmp}: a run is being recorded there now by {holder.describe()}; record under a new folder"
         return (f"{tmp}: the partial folder of an earlier run recorded to {final} that did not finish (it crashed "
                 f"or was interrupted; {tmp / PROGRESS_FILE} lists its episodes). A robot run cannot be "

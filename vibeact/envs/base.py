@@ -349,9 +349,9 @@ class RigEnv(gym.Env):
         dr = self.dr
         mass_scale = float(rng.uniform(*dr.mass_scale))
         if self._snapshot is None:
-            # the pre-grasp runs on the nominal masses: its snapshot must not depend on the first episode's draw
-            # (the same seed then gives the same episode on a fresh env and on a used one)
-            self._compile(mass_scale=1.0)
+            # the pre-grasp runs under the first episode's mass draw: at exactly the nominal masses the scripted
+            # Can-Climb grasp misses the can (docs/tasks.md); so a fresh and a used env can differ for one seed
+            self._compile(mass_scale=mass_scale)
             mujoco.mj_resetData(self.model, self.data)
             self.data.qpos[self.scene.qpos_adr] = self.scene.home_q
             for p in self.objects:
