@@ -26,6 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vibeact import schema, tactile
+from vibeact.clone.onsets import OnsetParams, OnsetRefinement, refine_onsets
 from vibeact.clone.replay import ContactExtractor, ReplayParams, replay_episode, replay_scene
 from vibeact.clone.scene import ObjectPlacement, RigConfig, Scene, build_scene
 from vibeact.data.dataset import VibeactDataset
@@ -112,6 +113,46 @@ def label_columns(raw: dict[str, np.ndarray], fps: float, params: tactile.Tactil
         schema.LABEL_SLIP_KEY: z[:, 0::3].astype(np.float32),
         schema.LABEL_TACTILE_KEY: z.astype(np.float32),
     }
+
+
+def audio_onsets(ds: VibeactDataset, episode: int, raw: dict[str, np.ndarray],
+                 onsets: OnsetParams) -> tuple[dict[str, np.ndarray], OnsetRefinement]:
+    """Raw label columns of one episode with the contact onsets moved to the fingertip audio's transients."""
+    a = ds.audio.episodes[episode]
+    contact, report = refine_onsets(raw[schema.LABEL_CONTACT_KEY] > 0.5, ds.audio.episode_audio(episode), ds.fps,
+                                    ds.audio.sample_rate, onsets, clock_scale=a.clock_scale)
+    return {**raw, schema.LABEL_CONTACT_KEY: contact.astype(np.float32)}, report
+
+
+def label_episodes(
+    ds: VibeactDataset,
+    episodes: list[int] | None = None,
+    *,
+    rig: RigConfig | None = None,
+    replay: ReplayParams | None = None,
+    params: tactile.TactileParams | None = None,
+    object_assets: dict[str, Path] | None = None,
+    onsets: OnsetParams | None = None,
+    refinement: OnsetRefinement | None = None,
+) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+    """Label episodes in this process without writing anything: yields ``(episode, label columns)``.
+
+    With ``onsets`` the contact onsets are refined with the audio; the counts are added to ``refinement``."""
+    rig, replay, params = rig or RigConfig(), replay or ReplayParams(), params or tactile.TactileParams()
+    scene = replay_scene(scene_for(ds, rig, object_assets), replay)
+    data, extractor = mujoco.MjData(scene.model), ContactExtractor(scene)
+    keys = [schema.STATE_KEY, schema.VELOCITY_KEY, *(schema.object_pose_key(o) for o in ds.objects)]
+    for e in range(ds.num_episodes) if episodes is None else episodes:
+        c = ds.columns(keys, [e])
+        poses = {name: c[schema.object_pose_key(name)] for name in ds.objects}
+        result = replay_episode(scene, c[schema.STATE_KEY], c[schema.VELOCITY_KEY], poses, fps=ds.fps,
+                                params=replay, data=data, extractor=extractor)
+        raw = result.as_columns()
+        if onsets is not None:
+            raw, rep = audio_onsets(ds, e, raw, onsets)
+            if refinement is not None:
+                refinement.merge(rep)
+        yield e, label_columns(raw, ds.fps, params)
 
 
 def _summary(staging: Path, episodes: int) -> list[dict]:

@@ -53,6 +53,11 @@ class ReplayParams:
     joint_velocity: str = "positions"
     #: Savitzky-Golay window [s] for velocities taken from positions (joints and objects); 0: central differences
     smoothing_s: float = 0.1
+    #: mocap pose tracks: "none" (as recorded) or "hand" (filtered in the frame they move least in: the palm's
+    #: for a held object, the world's for a resting one; see :func:`filter_object_track`). docs/labels.md.
+    object_filter: str = "none"
+    #: Savitzky-Golay window [s] of the "hand" object filter (positions and orientations)
+    object_window_s: float = 0.3
 
     def __post_init__(self) -> None:
         if self.mode != "kinematic":
@@ -63,6 +68,10 @@ class ReplayParams:
             raise ValueError(f"replay joint_velocity {self.joint_velocity!r}: expected 'recorded' or 'positions'")
         if self.smoothing_s < 0:
             raise ValueError(f"replay smoothing_s {self.smoothing_s}: expected >= 0")
+        if self.object_filter not in ("none", "hand"):
+            raise ValueError(f"replay object_filter {self.object_filter!r}: expected 'none' or 'hand'")
+        if self.object_window_s < 0:
+            raise ValueError(f"replay object_window_s {self.object_window_s}: expected >= 0")
 
 
 def replay_scene(scene: Scene, params: ReplayParams = ReplayParams()) -> Scene:  # noqa: B008
@@ -158,6 +167,109 @@ def object_velocities(poses: np.ndarray, fps: float, window_s: float = 0.0) -> n
     return out
 
 
+# ── object pose tracks: filtering in the palm's or the world's frame ───────────────────────────────
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def _qconj(q: np.ndarray) -> np.ndarray:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors (..., 3) by unit quaternions (..., 4)."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def relative_poses(ref: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Poses (frames, 7) expressed in the frames of ``ref`` (frames, 7): ``ref^-1 * pose``."""
+    qc = _qconj(ref[:, 3:])
+    return np.concatenate([_qrot(qc, poses[:, :3] - ref[:, :3]), _qmul(qc, poses[:, 3:])], axis=1)
+
+
+def compose_poses(ref: np.ndarray, rel: np.ndarray) -> np.ndarray:
+    """World poses (frames, 7) of poses ``rel`` given in the frames of ``ref``: ``ref * rel``."""
+    return np.concatenate([ref[:, :3] + _qrot(ref[:, 3:], rel[:, :3]), _qmul(ref[:, 3:], rel[:, 3:])], axis=1)
+
+
+def _continuous(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions with signs flipped so neighbours are in the same hemisphere (smoothable)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    flip = np.r_[False, np.sum(q[1:] * q[:-1], axis=1) < 0]
+    return q * np.where(np.logical_xor.accumulate(flip), -1.0, 1.0)[:, None]
+
+
+def smooth_poses(poses: np.ndarray, fps: float, window_s: float) -> np.ndarray:
+    """Savitzky-Golay (quadratic) smoothing of a pose track's positions and quaternion components."""
+    pos, quat = poses[:, :3], _continuous(poses[:, 3:])
+    sp, sq = _savgol(pos, fps, window_s, 0), _savgol(quat, fps, window_s, 0)
+    if sp is None:
+        return np.concatenate([pos, quat], axis=1)
+    return np.concatenate([sp, sq / np.linalg.norm(sq, axis=1, keepdims=True)], axis=1)
+
+
+#: Lever arm [m] that turns an object's angular speed into a speed when comparing how much it moves in a frame.
+MOTION_LEVER_M = 0.05
+
+
+def _motion(poses: np.ndarray, fps: float) -> np.ndarray:
+    """Per-frame speed of a (smoothed) pose track: linear plus angular times :data:`MOTION_LEVER_M`."""
+    v = object_velocities(poses, fps)
+    return np.linalg.norm(v[:, :3], axis=1) + MOTION_LEVER_M * np.linalg.norm(v[:, 3:], axis=1)
+
+
+def filter_object_track(poses: np.ndarray, palm: np.ndarray, fps: float, window_s: float) -> np.ndarray:
+    """A mocap pose track (frames, 7) filtered in the frame it moves least in, frame by frame.
+
+    A held object hardly moves relative to the palm (whose pose the joint encoders give almost exactly) and a
+    resting one hardly moves in the world: a long smoothing window in that frame removes the mocap noise that
+    a slip-speed label would otherwise read as sliding, without lagging the hand's own motion. Both smoothed
+    tracks are made; each frame takes them in the proportion of frames, over the window, in which the palm
+    frame is the quieter one (a cross-fade, so switching never jumps).
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    palm = np.asarray(palm, dtype=np.float64)
+    if len(poses) < 5 or window_s <= 0:
+        return poses
+    world = smooth_poses(poses, fps, window_s)
+    rel = smooth_poses(relative_poses(palm, poses), fps, window_s)
+    held = (_motion(rel, fps) < _motion(world, fps)).astype(np.float64)
+    w = int(round(window_s * fps)) | 1
+    weight = np.convolve(np.pad(held, w // 2, mode="edge"), np.ones(w) / w, mode="valid")[:, None]
+    in_hand = compose_poses(palm, rel)
+    qa, qb = in_hand[:, 3:], world[:, 3:]
+    qb = qb * np.where(np.sum(qa * qb, axis=1, keepdims=True) < 0, -1.0, 1.0)
+    q = weight * qa + (1.0 - weight) * qb
+    return np.concatenate([weight * in_hand[:, :3] + (1.0 - weight) * world[:, :3],
+                           q / np.linalg.norm(q, axis=1, keepdims=True)], axis=1)
+
+
+def scene_fixed(track: np.ndarray) -> bool:
+    """Whether a pose track is one fixed transform (a calibrated object, not a mocap track)."""
+    return bool(len(track) == 0 or (track == track[:1]).all())
+
+
+def palm_poses(scene: Scene, state: np.ndarray) -> np.ndarray:
+    """World poses (frames, 7) of the hand's root body for recorded joint positions (frames, 23)."""
+    model = scene.model
+    data = mujoco.MjData(model)
+    body = int(model.body(scene.rig.hand_prefix + scene.rig.hand_root_body).id)
+    out = np.empty((len(state), 7))
+    adr = scene.qpos_adr
+    for t, q in enumerate(np.asarray(state, dtype=np.float64)):
+        data.qpos[adr] = q
+        mujoco.mj_kinematics(model, data)
+        out[t, :3], out[t, 3:] = data.xpos[body], data.xquat[body]
+    return out
+
+
 class ContactExtractor:
     """Per-fingertip contact quantities of the current ``mj_forward`` state of a scene."""
 
@@ -233,6 +345,10 @@ def replay_episode(
     missing = set(scene.objects) - set(object_poses)
     if missing:
         raise ValueError(f"no pose column for scene object(s) {sorted(missing)}")
+    if params.object_filter == "hand" and object_poses:
+        palm = palm_poses(scene, state)
+        object_poses = {k: v if scene_fixed(v) else filter_object_track(v, palm, fps, params.object_window_s)
+                        for k, v in object_poses.items()}
     object_vels = {k: object_velocities(v, fps, params.smoothing_s) for k, v in object_poses.items()}
     if params.joint_velocity == "positions":
         velocity = joint_velocities(state, fps, params.smoothing_s)

@@ -70,6 +70,7 @@ from vibeact.synth.world import (
     quat_angle,
     quat_mul,
     quat_yaw,
+    switch_off,
 )
 
 SYNTH_FILE = "synth.json"
@@ -262,14 +263,17 @@ def _up_z(q: np.ndarray) -> float:
 
 
 def write_session(out_dir: str | Path, kind: str, seconds: float, seed: int, *, progress: bool = True,
-                  session_id: str | None = None) -> Path:
+                  session_id: str | None = None, ideal: tuple[str, ...] = ()) -> Path:
     """Run one synthetic session of ``kind`` for ``seconds`` and write its raw recording folder."""
-    return run_session(out_dir, kind, seconds, seed, progress=progress, session_id=session_id).path
+    return run_session(out_dir, kind, seconds, seed, progress=progress, session_id=session_id, ideal=ideal).path
 
 
 def run_session(out_dir: str | Path, kind: str, seconds: float, seed: int, *, progress: bool = True,
-                session_id: str | None = None) -> SessionResult:
-    """:func:`write_session`, returning what was made and how long it took."""
+                session_id: str | None = None, ideal: tuple[str, ...] = ()) -> SessionResult:
+    """:func:`write_session`, returning what was made and how long it took.
+
+    ``ideal`` names perturbations of :data:`vibeact.synth.world.PERTURBATIONS` to switch off (error budgets).
+    """
     if kind not in KINDS:
         raise ValueError(f"session kind {kind!r}: expected one of {KINDS}")
     shortest = EPISODE_S[0] + IDLE_S[1] + END_MARGIN_S
@@ -281,6 +285,8 @@ def run_session(out_dir: str | Path, kind: str, seconds: float, seed: int, *, pr
     rngs = _seeds(seed, kind)
     physics = PhysicsParams.sample(rngs["physics"], kind)
     sensors = SensorParams.sample(rngs["sensors"], kind)
+    if ideal:
+        physics, sensors = switch_off(physics, sensors, tuple(ideal))
     synth_params = SynthParams.sample(rngs["synth_params"])
     world = World(physics)
     ik = HandIK(dt=IK_EVERY * schema.CONTROL_DT)
@@ -393,6 +399,7 @@ def run_session(out_dir: str | Path, kind: str, seconds: float, seed: int, *, pr
         "seed": int(seed),
         "kind": kind,
         "seconds": seconds,
+        "switched_off": sorted(ideal),
         "physics": physics.to_json(),
         "sensors": sensors.to_json(),
         "synth": synth_params.to_json(),
@@ -432,12 +439,12 @@ def session_seed(seed: int, index: int) -> int:
 
 
 def _one(args: tuple) -> SessionResult:
-    path, kind, seconds, seed, sid = args
-    return run_session(path, kind, seconds, seed, progress=False, session_id=sid)
+    path, kind, seconds, seed, sid, ideal = args
+    return run_session(path, kind, seconds, seed, progress=False, session_id=sid, ideal=ideal)
 
 
 def synthesize(kind: str, minutes: float, seed: int, out: str | Path, *, session_seconds: float = SESSION_S,
-               workers: int = 1, progress: bool = True) -> list[Path]:
+               workers: int = 1, progress: bool = True, ideal: tuple[str, ...] = ()) -> list[Path]:
     """Synthesize ``minutes`` of ``kind`` sessions (a few minutes each) under ``out``; returns their folders.
 
     Session ``i`` is ``out/<kind>-<seed>-<i:03d>`` with seed :func:`session_seed`; the same arguments give
@@ -449,13 +456,13 @@ def synthesize(kind: str, minutes: float, seed: int, out: str | Path, *, session
     n = max(1, math.ceil(total / session_seconds - 1e-9))
     seconds = total / n
     out = Path(out)
-    jobs = [(out / f"{kind}-{seed}-{i:03d}", kind, seconds, session_seed(seed, i), f"synth-{kind}-{seed}-{i:03d}")
-            for i in range(n)]
+    jobs = [(out / f"{kind}-{seed}-{i:03d}", kind, seconds, session_seed(seed, i), f"synth-{kind}-{seed}-{i:03d}",
+             tuple(ideal)) for i in range(n)]
     results: list[SessionResult] = []
     bar = tqdm(total=n, desc=f"synth {kind}", unit="session", disable=not progress)
     if workers <= 1:
         for job in jobs:
-            results.append(run_session(*job[:4], progress=progress, session_id=job[4]))
+            results.append(run_session(*job[:4], progress=progress, session_id=job[4], ideal=job[5]))
             bar.update()
     else:
         ctx = multiprocessing.get_context("spawn")

@@ -193,7 +193,8 @@ class SensorParams:
     #: robot-state log rate [Hz] and the standard deviation of its timestamp error [s]
     robot_hz: float
     robot_time_jitter_s: float
-    #: encoder noise of the arm [rad], hand encoder ticks per revolution (Dynamixel: 4096), velocity noise [rad/s]
+    #: encoder noise of the arm [rad], hand encoder ticks per revolution (Dynamixel: 4096; 0: no quantisation),
+    #: velocity noise [rad/s]
     arm_pos_noise: float
     hand_ticks_per_rev: int
     vel_noise: float
@@ -228,6 +229,51 @@ class SensorParams:
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
+
+
+#: The world's perturbations that an error budget can switch off one at a time (:func:`switch_off`).
+PERTURBATIONS: dict[str, str] = {
+    "calibration": "calibration error of the fixed rig's recorded pose",
+    "mocap": "mocap position / orientation noise and dropped frames",
+    "pads": "soft fingertip pads (the world gets the clone's stiff contacts)",
+    "servo": "servo gain errors, partial gravity compensation, command latency and target noise",
+    "encoder": "arm encoder noise, hand encoder quantisation and velocity noise",
+    "jitter": "robot-log timestamp jitter",
+    "audio_clock": "audio clock offset and drift",
+}
+#: MuJoCo's default contact softness: what the clone's fingertips have (pads switched off).
+CLONE_SOLREF = (0.02, 1.0)
+CLONE_SOLIMP = (0.9, 0.95, 0.001)
+
+
+def switch_off(physics: PhysicsParams, sensors: SensorParams,
+               sources: tuple[str, ...] | list[str]) -> tuple[PhysicsParams, SensorParams]:
+    """Copies of sampled parameters with the named perturbations set to their ideal values.
+
+    Applied after sampling, so every other random draw of the session (and so the session) stays the same
+    as far as the physics lets it.
+    """
+    unknown = sorted(set(sources) - set(PERTURBATIONS))
+    if unknown:
+        raise ValueError(f"perturbation(s) {unknown}: expected some of {sorted(PERTURBATIONS)}")
+    ph, se = dataclasses.replace(physics), dataclasses.replace(sensors)
+    if "calibration" in sources:
+        se.calibration_error = {k: [0.0] * 6 for k in se.calibration_error}
+    if "mocap" in sources:
+        se.mocap_pos_noise = se.mocap_rot_noise = se.mocap_dropout = 0.0
+    if "pads" in sources:
+        ph.pad_solref, ph.pad_solimp = list(CLONE_SOLREF), list(CLONE_SOLIMP)
+    if "servo" in sources:
+        ph.kp_scale = [1.0] * len(ph.kp_scale)
+        ph.arm_gravcomp, ph.arm_lag_s, ph.hand_lag_s = 1.0, 0.0, 0.0
+        ph.arm_target_noise = ph.hand_target_noise = 0.0
+    if "encoder" in sources:
+        se.arm_pos_noise, se.vel_noise, se.hand_ticks_per_rev = 0.0, 0.0, 0
+    if "jitter" in sources:
+        se.robot_time_jitter_s = 0.0
+    if "audio_clock" in sources:
+        se.audio_offset_s, se.audio_drift_ppm = 0.0, 0.0
+    return ph, se
 
 
 def objects_of_kind(kind: str) -> tuple[str, ...]:
@@ -561,8 +607,9 @@ class RigRecorder:
         rows = self._robot[:n].copy()
         t = self._robot_at[:n] * TIMESTEP + rng.normal(0.0, s.robot_time_jitter_s, n)
         rows[:, :na] += rng.normal(0.0, s.arm_pos_noise, (n, na))
-        tick = 2 * np.pi / s.hand_ticks_per_rev
-        rows[:, na:nj] = np.round(rows[:, na:nj] / tick) * tick
+        if s.hand_ticks_per_rev > 0:
+            tick = 2 * np.pi / s.hand_ticks_per_rev
+            rows[:, na:nj] = np.round(rows[:, na:nj] / tick) * tick
         rows[:, nj:2 * nj] += rng.normal(0.0, s.vel_noise, (n, nj))
         cols: dict[str, np.ndarray] = {schema.RAW_TIME_COLUMN: _increasing(t)}
         for i, q in enumerate(("pos", "vel", "target")):
