@@ -82,8 +82,13 @@ def cmd_label(args) -> None:
 
     assets = {name: Path(path) for name, _, path in (a.partition("=") for a in args.object_asset)}
     params = TactileParams(slip_threshold=args.slip_threshold, m_max=args.m_max)
+    onsets = None
+    if args.onsets == "audio":
+        from vibeact.clone.onsets import OnsetParams
+
+        onsets = OnsetParams() if args.onset_window is None else OnsetParams(window_s=args.onset_window)
     report = label_dataset(_open(args), args.out, replay=ReplayParams(contacts=args.contacts), params=params,
-                           object_assets=assets, workers=args.workers)
+                           object_assets=assets, workers=args.workers, onsets=onsets)
     print(f"{report.root}: content version {report.content_version}, {report.episodes} episodes "
           f"({report.resumed} resumed), {report.frames} frames in {report.wall_seconds:.1f} s "
           f"({report.realtime_factor:.0f}x real time)\n")
@@ -187,6 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="contacts kept in the replay model")
     p.add_argument("--object-asset", action="append", default=[], metavar="NAME=MJCF",
                    help="use this MJCF for an object instead of assets/objects/NAME.xml")
+    p.add_argument("--onsets", choices=("clone", "audio"), default="clone",
+                   help="contact onsets as the clone finds them, or moved to the fingertip audio's impact")
+    p.add_argument("--onset-window", type=float, default=None,
+                   help="audio onset search window, both sides [s] (default: OnsetParams.window_s)")
     p.set_defaults(func=cmd_label)
 
     p = sub.add_parser("label-quality", help="clone labels against the world truth of a synthetic dataset")

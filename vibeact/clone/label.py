@@ -155,6 +155,14 @@ def label_episodes(
         yield e, label_columns(raw, ds.fps, params)
 
 
+def _refinement(staging: Path, episodes: int) -> OnsetRefinement:
+    total = OnsetRefinement()
+    for e in range(episodes):
+        with np.load(staging / f"episode-{e:06d}.npz") as z:
+            total.merge(OnsetRefinement.from_array(z["onset_refinement"]))
+    return total
+
+
 def _summary(staging: Path, episodes: int) -> list[dict]:
     contact, slip, speed, onsets = [], [], [], np.zeros(schema.NUM_FINGERS, dtype=int)
     for e in range(episodes):
@@ -187,11 +195,13 @@ def label_dataset(
     object_assets: dict[str, Path] | None = None,
     workers: int = 1,
     progress: bool = True,
+    onsets: OnsetParams | None = None,
 ) -> LabelReport:
     """Replay every episode of ``ds`` in the clone and write the labelled dataset (a new content version).
 
     ``out`` defaults to ``<root>_v<new content version>`` beside the source. ``object_assets`` maps object
-    names to MJCF files that replace ``assets/objects/<name>.xml``.
+    names to MJCF files that replace ``assets/objects/<name>.xml``. ``onsets`` refines the contact onsets with
+    the fingertip audio (:mod:`vibeact.clone.onsets`); ``None`` keeps the clone's.
     """
     t0 = time.perf_counter()
     rig, replay, params = rig or RigConfig(), replay or ReplayParams(), params or tactile.TactileParams()
@@ -210,6 +220,7 @@ def label_dataset(
         "object_assets": {k: {"path": str(v), "sha256": _file_hash(v)} for k, v in sorted(assets.items())},
         "replay": dataclasses.asdict(replay),
         "tactile": dataclasses.asdict(params),
+        "onsets": {"source": "clone"} if onsets is None else {"source": "audio", **dataclasses.asdict(onsets)},
         "fps": ds.fps,
     }
     staging = out.with_name(f".{out.name}.label")
@@ -225,9 +236,13 @@ def label_dataset(
     keys = [schema.STATE_KEY, schema.VELOCITY_KEY, *(schema.object_pose_key(o) for o in objects)]
 
     def save(e: int, raw: dict[str, np.ndarray]) -> None:
+        extra = {}
+        if onsets is not None:
+            raw, rep = audio_onsets(ds, e, raw, onsets)
+            extra["onset_refinement"] = rep.as_array()
         cols = label_columns(raw, ds.fps, params)
         tmp = staging / f".episode-{e:06d}.tmp.npz"
-        np.savez(tmp, **cols, penetration=raw["penetration"])
+        np.savez(tmp, **cols, penetration=raw["penetration"], **extra)
         tmp.rename(staging / f"episode-{e:06d}.npz")
 
     bar = tqdm(total=len(todo), desc="labelling episodes", unit="episode", disable=not progress)
@@ -247,7 +262,10 @@ def label_dataset(
     bar.close()
 
     meta = copy.deepcopy(ds.meta)
-    meta.record("label", {**provenance, "episodes": ds.num_episodes})
+    entry = {**provenance, "episodes": ds.num_episodes}
+    if onsets is not None:
+        entry["onset_refinement"] = _refinement(staging, ds.num_episodes).to_json()
+    meta.record("label", entry)
     features = {**ds.features, **schema.dataset_features(labels=True)}
     features = {k: v for k, v in features.items()
                 if k in ds.features or k in schema.LABEL_KEYS}

@@ -52,28 +52,42 @@ class OnsetParams:
                 raise ValueError(f"onset {name} {getattr(self, name)}: expected > 0")
 
 
+#: Why an onset was left where the clone put it.
+REFUSALS = ("no_transient", "ambiguous", "crosstalk")
+
+
 @dataclass
 class OnsetRefinement:
     """What refinement did to one episode (or a sum over episodes): counts per finger and the shifts."""
 
     moved: list[int] = field(default_factory=lambda: [0] * schema.NUM_FINGERS)
     kept: list[int] = field(default_factory=lambda: [0] * schema.NUM_FINGERS)  # audio agrees (same frame)
-    refused: dict[str, int] = field(default_factory=lambda: {"no_transient": 0, "ambiguous": 0, "crosstalk": 0})
-    shifts_frames: list[int] = field(default_factory=list)
+    refused: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REFUSALS, 0))
+    shift_sum_frames: int = 0  # sum of the moved onsets' shifts (negative: earlier than the clone's)
 
     def merge(self, other: OnsetRefinement) -> None:
         self.moved = [a + b for a, b in zip(self.moved, other.moved, strict=True)]
         self.kept = [a + b for a, b in zip(self.kept, other.kept, strict=True)]
         for k, v in other.refused.items():
             self.refused[k] = self.refused.get(k, 0) + v
-        self.shifts_frames.extend(other.shifts_frames)
+        self.shift_sum_frames += other.shift_sum_frames
+
+    def as_array(self) -> np.ndarray:
+        """The counts as one int array (staged beside an episode's labels)."""
+        return np.array([*self.moved, *self.kept, *(self.refused[k] for k in REFUSALS), self.shift_sum_frames])
+
+    @classmethod
+    def from_array(cls, a: np.ndarray) -> OnsetRefinement:
+        a = [int(x) for x in np.asarray(a).tolist()]
+        n = schema.NUM_FINGERS
+        return cls(a[:n], a[n:2 * n], dict(zip(REFUSALS, a[2 * n:2 * n + len(REFUSALS)], strict=True)), a[-1])
 
     def to_json(self) -> dict:
-        shifts = np.asarray(self.shifts_frames)
+        moved = sum(self.moved)
         return {"moved": dict(zip(schema.FINGERS, self.moved, strict=True)),
                 "kept": dict(zip(schema.FINGERS, self.kept, strict=True)),
                 "refused": dict(self.refused),
-                "mean_shift_frames": float(shifts.mean()) if len(shifts) else 0.0}
+                "mean_shift_frames": round(self.shift_sum_frames / moved, 3) if moved else 0.0}
 
 
 def detection_function(audio: np.ndarray, sample_rate: float, params: OnsetParams) -> tuple[np.ndarray, float]:
@@ -151,5 +165,5 @@ def refine_onsets(contact: np.ndarray, audio: np.ndarray, fps: float, sample_rat
                 report.kept[f] += 1
             else:
                 report.moved[f] += 1
-                report.shifts_frames.append(int(new - k))
+                report.shift_sum_frames += int(new - k)
     return contact, report
