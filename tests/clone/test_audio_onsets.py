@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from vibeact import schema
 from test_label import touch_dataset  # noqa: F401 - the fixture
 
+from vibeact import schema
 from vibeact.clone.onsets import OnsetParams, OnsetRefinement, refine_onsets
 
 SR = 48_000
@@ -110,7 +109,7 @@ def test_bad_params_are_refused():
         OnsetParams(window_s=0)
 
 
-def test_label_provenance_records_the_refinement(touch_dataset, tmp_path):
+def test_label_provenance_records_the_refinement(touch_dataset, tmp_path):  # noqa: F811
     from vibeact.clone.label import label_dataset
     from vibeact.data.dataset import open_dataset
 
