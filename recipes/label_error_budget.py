@@ -3,7 +3,7 @@
     python recipes/label_error_budget.py --kind fixed-object --minutes 2 --seed 101 --out outputs/budget
 
 synthesizes (once; reruns reuse the data) the same sessions with each source switched off in turn and prints
-onset F1 / slip F1 / slip MAE (per-finger means of vibeact.metrics) for each source and each replay preset.
+onset F1 / slip F1 / slip MAE (per-finger means of vibeact.metrics) for each source and each labelling setting.
 """
 
 from __future__ import annotations
@@ -11,8 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from vibeact.clone.presets import REPLAY_PRESETS
-from vibeact.synth.budget import SOURCES, budget_rows, budget_table
+from vibeact.synth.budget import SOURCES, budget_rows, budget_table, labellings
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,12 +22,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=101)
     p.add_argument("--out", default="outputs/budget")
     p.add_argument("--source", action="append", choices=SOURCES, help="rows to run (default: all)")
-    p.add_argument("--preset", action="append", choices=sorted(REPLAY_PRESETS),
-                   help="labelling presets to score (default: paper and default)")
+    p.add_argument("--labelling", action="append", choices=sorted(labellings()),
+                   help="labelling settings to score (default: all)")
     args = p.parse_args(argv)
     try:
         rows = budget_rows(args.kind, args.minutes, args.seed, args.source or list(SOURCES), args.out,
-                           args.preset or ["paper", "default"], session_minutes=args.session_minutes)
+                           args.labelling, session_minutes=args.session_minutes)
     except (ValueError, OSError) as e:
         print(f"label_error_budget: {e}", file=sys.stderr)
         return 2

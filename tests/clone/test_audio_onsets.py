@@ -69,12 +69,12 @@ def test_two_equal_clicks_in_the_window_are_refused():
 
 def test_silence_and_clicks_outside_the_window_are_refused():
     audio = quiet_audio()
-    add_click(audio, 1, int(0.35 * SR))  # 150 ms after the clone onset: outside the default ±50 ms
+    add_click(audio, 1, int(0.35 * SR))  # 150 ms after the clone onset: outside the default ±100 ms
     out, rep = refine_onsets(contact_from(20, until=30), audio, FPS, SR)
     assert (out == contact_from(20, until=30)).all()
     assert rep.refused["no_transient"] == 1
     # a wider window finds it, but the onset never moves past the end of its contact (frame 29)
-    out, _ = refine_onsets(contact_from(20, until=30), audio, FPS, SR, OnsetParams(window_s=0.2))
+    out, _ = refine_onsets(contact_from(20, until=30), audio, FPS, SR, OnsetParams(window_s=0.3))
     assert np.flatnonzero(out[:, 1]).tolist() == [29]
 
 

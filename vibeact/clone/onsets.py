@@ -32,7 +32,7 @@ class OnsetParams:
     """How clone onsets are refined with the fingertip audio (``vibeact label --onsets audio``)."""
 
     #: search window around each clone onset [s], both sides
-    window_s: float = 0.05
+    window_s: float = 0.1
     #: high-pass corner of the detection function [Hz] (removes servo hum and gear tones)
     highpass_hz: float = 1000.0
     #: energy hop [s] and the baseline the jump is measured against [s]

@@ -53,11 +53,17 @@ class ReplayParams:
     joint_velocity: str = "positions"
     #: Savitzky-Golay window [s] for velocities taken from positions (joints and objects); 0: central differences
     smoothing_s: float = 0.1
+    #: Savitzky-Golay window [s] of the object velocities; None: ``smoothing_s``
+    object_smoothing_s: float | None = None
     #: mocap pose tracks: "none" (as recorded) or "hand" (filtered in the frame they move least in: the palm's
     #: for a held object, the world's for a resting one; see :func:`filter_object_track`). docs/labels.md.
-    object_filter: str = "none"
+    object_filter: str = "hand"
     #: Savitzky-Golay window [s] of the "hand" object filter (positions and orientations)
     object_window_s: float = 0.3
+    #: a smoothed track is used where it fits the recorded one within this many times the track's noise level
+    object_fit_tolerance: float = 2.0
+    #: ... and never where it is further than this from it (RMS over the window, m): no mocap is that noisy
+    object_fit_max_m: float = 0.002
 
     def __post_init__(self) -> None:
         if self.mode != "kinematic":
@@ -70,6 +76,8 @@ class ReplayParams:
             raise ValueError(f"replay smoothing_s {self.smoothing_s}: expected >= 0")
         if self.object_filter not in ("none", "hand"):
             raise ValueError(f"replay object_filter {self.object_filter!r}: expected 'none' or 'hand'")
+        if self.object_smoothing_s is not None and self.object_smoothing_s < 0:
+            raise ValueError(f"replay object_smoothing_s {self.object_smoothing_s}: expected >= 0 or None")
         if self.object_window_s < 0:
             raise ValueError(f"replay object_window_s {self.object_window_s}: expected >= 0")
 
@@ -215,40 +223,58 @@ def smooth_poses(poses: np.ndarray, fps: float, window_s: float) -> np.ndarray:
     return np.concatenate([sp, sq / np.linalg.norm(sq, axis=1, keepdims=True)], axis=1)
 
 
-#: Lever arm [m] that turns an object's angular speed into a speed when comparing how much it moves in a frame.
+#: Lever arm [m] that turns an object's rotation error into a distance when comparing fits of its track.
 MOTION_LEVER_M = 0.05
 
 
-def _motion(poses: np.ndarray, fps: float) -> np.ndarray:
-    """Per-frame speed of a (smoothed) pose track: linear plus angular times :data:`MOTION_LEVER_M`."""
-    v = object_velocities(poses, fps)
-    return np.linalg.norm(v[:, :3], axis=1) + MOTION_LEVER_M * np.linalg.norm(v[:, 3:], axis=1)
+def _pose_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per-frame distance between two pose tracks: position error plus rotation angle times the lever."""
+    dot = np.abs(np.sum(a[:, 3:] * b[:, 3:], axis=1))
+    return np.linalg.norm(a[:, :3] - b[:, :3], axis=1) + MOTION_LEVER_M * 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
 
 
-def filter_object_track(poses: np.ndarray, palm: np.ndarray, fps: float, window_s: float) -> np.ndarray:
-    """A mocap pose track (frames, 7) filtered in the frame it moves least in, frame by frame.
+def _moving_rms(x: np.ndarray, w: int) -> np.ndarray:
+    pad = np.pad(x * x, w // 2, mode="edge")
+    return np.sqrt(np.convolve(pad, np.ones(w) / w, mode="valid"))
+
+
+def filter_object_track(poses: np.ndarray, palm: np.ndarray, fps: float, window_s: float,
+                        tolerance: float = 2.0, max_fit_m: float = 0.002) -> np.ndarray:
+    """A mocap pose track (frames, 7) smoothed in the frame it rests in, where it rests in one.
 
     A held object hardly moves relative to the palm (whose pose the joint encoders give almost exactly) and a
     resting one hardly moves in the world: a long smoothing window in that frame removes the mocap noise that
-    a slip-speed label would otherwise read as sliding, without lagging the hand's own motion. Both smoothed
-    tracks are made; each frame takes them in the proportion of frames, over the window, in which the palm
-    frame is the quieter one (a cross-fade, so switching never jumps).
+    contact and slip labels would otherwise read as touches and sliding, without lagging the hand's motion.
+    Both smoothed tracks are made, and each frame takes the one that fits the recorded track better, over
+    the window around it, provided that fit is within ``tolerance`` times the track's noise level (the
+    median over the episode of the better fit) and ``max_fit_m``; frames that neither fits (a slip in the hand, a drop, a
+    push) keep the recorded pose. The choice is softened over 5 frames so switching does not jump (never
+    into frames the track does not fit).
     """
     poses = np.asarray(poses, dtype=np.float64)
     palm = np.asarray(palm, dtype=np.float64)
     if len(poses) < 5 or window_s <= 0:
         return poses
-    world = smooth_poses(poses, fps, window_s)
-    rel = smooth_poses(relative_poses(palm, poses), fps, window_s)
-    held = (_motion(rel, fps) < _motion(world, fps)).astype(np.float64)
+    raw = np.concatenate([poses[:, :3], _continuous(poses[:, 3:])], axis=1)
+    world = smooth_poses(raw, fps, window_s)
+    in_hand = compose_poses(palm, smooth_poses(relative_poses(palm, raw), fps, window_s))
     w = int(round(window_s * fps)) | 1
-    weight = np.convolve(np.pad(held, w // 2, mode="edge"), np.ones(w) / w, mode="valid")[:, None]
-    in_hand = compose_poses(palm, rel)
-    qa, qb = in_hand[:, 3:], world[:, 3:]
-    qb = qb * np.where(np.sum(qa * qb, axis=1, keepdims=True) < 0, -1.0, 1.0)
-    q = weight * qa + (1.0 - weight) * qb
-    return np.concatenate([weight * in_hand[:, :3] + (1.0 - weight) * world[:, :3],
-                           q / np.linalg.norm(q, axis=1, keepdims=True)], axis=1)
+    fit = np.stack([_moving_rms(_pose_error(raw, est), w) for est in (world, in_hand)], axis=1)
+    noise = float(np.median(fit.min(axis=1)))
+    good = fit <= min(tolerance * max(noise, 1e-9), max_fit_m)  # (frames, 2): where each smoothed track may be used
+    best = np.where(good.any(axis=1), fit.argmin(axis=1), 2)
+    choice = np.zeros((len(raw), 3))
+    choice[np.arange(len(raw)), best] = 1.0
+    k = np.ones(5) / 5
+    choice = np.stack([np.convolve(np.pad(c, 2, mode="edge"), k, mode="valid") for c in choice.T], axis=1)
+    choice[:, :2] *= good  # softening never brings a track into frames it does not fit
+    choice[:, 2] = 1.0 - choice[:, :2].sum(axis=1)
+    tracks = np.stack([world, in_hand, raw])  # (3, frames, 7)
+    q = tracks[:, :, 3:] * np.where(np.sum(tracks[:, :, 3:] * raw[None, :, 3:], axis=2, keepdims=True) < 0,
+                                   -1.0, 1.0)
+    pos = np.einsum("fk,kfi->fi", choice, tracks[:, :, :3])
+    quat = np.einsum("fk,kfi->fi", choice, q)
+    return np.concatenate([pos, quat / np.linalg.norm(quat, axis=1, keepdims=True)], axis=1)
 
 
 def scene_fixed(track: np.ndarray) -> bool:
@@ -347,9 +373,12 @@ def replay_episode(
         raise ValueError(f"no pose column for scene object(s) {sorted(missing)}")
     if params.object_filter == "hand" and object_poses:
         palm = palm_poses(scene, state)
-        object_poses = {k: v if scene_fixed(v) else filter_object_track(v, palm, fps, params.object_window_s)
+        object_poses = {k: v if scene_fixed(v) else filter_object_track(v, palm, fps, params.object_window_s,
+                                                                          params.object_fit_tolerance,
+                                                                          params.object_fit_max_m)
                         for k, v in object_poses.items()}
-    object_vels = {k: object_velocities(v, fps, params.smoothing_s) for k, v in object_poses.items()}
+    window = params.smoothing_s if params.object_smoothing_s is None else params.object_smoothing_s
+    object_vels = {k: object_velocities(v, fps, window) for k, v in object_poses.items()}
     if params.joint_velocity == "positions":
         velocity = joint_velocities(state, fps, params.smoothing_s)
     qpos, qvel = scene.episode_states(state, velocity, object_poses, object_vels)
