@@ -247,9 +247,9 @@ def filter_object_track(poses: np.ndarray, palm: np.ndarray, fps: float, window_
     contact and slip labels would otherwise read as touches and sliding, without lagging the hand's motion.
     Both smoothed tracks are made, and each frame takes the one that fits the recorded track better, over
     the window around it, provided that fit is within ``tolerance`` times the track's noise level (the
-    median over the episode of the better fit) and ``max_fit_m``; frames that neither fits (a slip in the hand, a drop, a
-    push) keep the recorded pose. The choice is softened over 5 frames so switching does not jump (never
-    into frames the track does not fit).
+    median over the episode of the better fit) and within ``max_fit_m``; frames that neither fits (a slip
+    in the hand, a drop, a push) keep the recorded pose. The choice is softened over 5 frames so switching
+    does not jump (never into frames the track does not fit).
     """
     poses = np.asarray(poses, dtype=np.float64)
     palm = np.asarray(palm, dtype=np.float64)
