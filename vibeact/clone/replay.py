@@ -2,8 +2,9 @@
 
 Each frame puts the recorded arm and hand joint positions into ``qpos`` and their velocities (by default
 Savitzky-Golay derivatives of the positions over 100 ms; see ReplayParams) into ``qvel``, every
-object at its recorded pose (free joint) with the velocity of its recorded motion (central differences of
-the pose column; zero for a fixed transform), and runs ``mj_forward``. Then, for every contact between a
+object at its recorded pose (free joint; a mocap track first smoothed in the palm's or the world's frame
+where it rests in one, :func:`filter_object_track`) with the velocity of its recorded motion (derivatives
+of the pose column; zero for a fixed transform), and runs ``mj_forward``. Then, for every contact between a
 fingertip geom and anything that is not the hand (or another fingertip):
 
 * **in contact** — the contact exists with ``dist <= 0`` (touching or penetrating);
