@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from vibeact import schema, tactile
+from vibeact.clone.onsets import OnsetParams, OnsetRefinement, refine_onsets
 from vibeact.clone.replay import ContactExtractor, ReplayParams, replay_episode, replay_scene
 from vibeact.clone.scene import ObjectPlacement, RigConfig, Scene, build_scene
 from vibeact.data.dataset import VibeactDataset
@@ -113,6 +114,54 @@ def label_columns(raw: dict[str, np.ndarray], fps: float, params: tactile.Tactil
     }
 
 
+def audio_onsets(ds: VibeactDataset, episode: int, raw: dict[str, np.ndarray],
+                 onsets: OnsetParams) -> tuple[dict[str, np.ndarray], OnsetRefinement]:
+    """Raw label columns of one episode with the contact onsets moved to the fingertip audio's transients."""
+    a = ds.audio.episodes[episode]
+    contact, report = refine_onsets(raw[schema.LABEL_CONTACT_KEY] > 0.5, ds.audio.episode_audio(episode), ds.fps,
+                                    ds.audio.sample_rate, onsets, clock_scale=a.clock_scale)
+    return {**raw, schema.LABEL_CONTACT_KEY: contact.astype(np.float32)}, report
+
+
+def label_episodes(
+    ds: VibeactDataset,
+    episodes: list[int] | None = None,
+    *,
+    rig: RigConfig | None = None,
+    replay: ReplayParams | None = None,
+    params: tactile.TactileParams | None = None,
+    object_assets: dict[str, Path] | None = None,
+    onsets: OnsetParams | None = None,
+    refinement: OnsetRefinement | None = None,
+) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
+    """Label episodes in this process without writing anything: yields ``(episode, label columns)``.
+
+    With ``onsets`` the contact onsets are refined with the audio; the counts are added to ``refinement``."""
+    rig, replay, params = rig or RigConfig(), replay or ReplayParams(), params or tactile.TactileParams()
+    scene = replay_scene(scene_for(ds, rig, object_assets), replay)
+    data, extractor = mujoco.MjData(scene.model), ContactExtractor(scene)
+    keys = [schema.STATE_KEY, schema.VELOCITY_KEY, *(schema.object_pose_key(o) for o in ds.objects)]
+    for e in range(ds.num_episodes) if episodes is None else episodes:
+        c = ds.columns(keys, [e])
+        poses = {name: c[schema.object_pose_key(name)] for name in ds.objects}
+        result = replay_episode(scene, c[schema.STATE_KEY], c[schema.VELOCITY_KEY], poses, fps=ds.fps,
+                                params=replay, data=data, extractor=extractor)
+        raw = result.as_columns()
+        if onsets is not None:
+            raw, rep = audio_onsets(ds, e, raw, onsets)
+            if refinement is not None:
+                refinement.merge(rep)
+        yield e, label_columns(raw, ds.fps, params)
+
+
+def _refinement(staging: Path, episodes: int) -> OnsetRefinement:
+    total = OnsetRefinement()
+    for e in range(episodes):
+        with np.load(staging / f"episode-{e:06d}.npz") as z:
+            total.merge(OnsetRefinement.from_array(z["onset_refinement"]))
+    return total
+
+
 def _summary(staging: Path, episodes: int) -> list[dict]:
     contact, slip, speed, onsets = [], [], [], np.zeros(schema.NUM_FINGERS, dtype=int)
     for e in range(episodes):
@@ -147,12 +196,14 @@ def label_dataset(
     workers: int = 1,
     ray: str | None = None,
     progress: bool = True,
+    onsets: OnsetParams | None = None,
 ) -> LabelReport:
     """Replay every episode of ``ds`` in the clone and write the labelled dataset (a new content version).
 
     ``out`` defaults to ``<root>_v<new content version>`` beside the source. ``object_assets`` maps object
     names to MJCF files that replace ``assets/objects/<name>.xml``. Episodes are replayed in ``workers``
-    local processes, or as Ray tasks on the cluster at ``ray`` (see :mod:`vibeact.parallel`).
+    local processes, or as Ray tasks on the cluster at ``ray`` (see :mod:`vibeact.parallel`). ``onsets`` refines
+    the contact onsets with the fingertip audio (:mod:`vibeact.clone.onsets`); ``None`` keeps the clone's.
     """
     t0 = time.perf_counter()
     rig, replay, params = rig or RigConfig(), replay or ReplayParams(), params or tactile.TactileParams()
@@ -170,6 +221,7 @@ def label_dataset(
         "object_assets": {k: {"path": str(v), "sha256": _file_hash(v)} for k, v in sorted(assets.items())},
         "replay": dataclasses.asdict(replay),
         "tactile": dataclasses.asdict(params),
+        "onsets": {"source": "clone"} if onsets is None else {"source": "audio", **dataclasses.asdict(onsets)},
         "fps": ds.fps,
     }
     staging = out.with_name(f".{out.name}.label")
@@ -185,9 +237,13 @@ def label_dataset(
     keys = [schema.STATE_KEY, schema.VELOCITY_KEY, *(schema.object_pose_key(o) for o in objects)]
 
     def save(e: int, raw: dict[str, np.ndarray]) -> None:
+        extra = {}
+        if onsets is not None:
+            raw, rep = audio_onsets(ds, e, raw, onsets)
+            extra["onset_refinement"] = rep.as_array()
         cols = label_columns(raw, ds.fps, params)
         tmp = staging / f".episode-{e:06d}.tmp.npz"
-        np.savez(tmp, **cols, penetration=raw["penetration"])
+        np.savez(tmp, **cols, penetration=raw["penetration"], **extra)
         tmp.rename(staging / f"episode-{e:06d}.npz")
 
     tasks = ((f"episode {e}", (e, ds.columns(keys, [e]), objects, ds.fps, replay)) for e in todo)
@@ -196,7 +252,10 @@ def label_dataset(
               unit="episode", progress=progress)
 
     meta = copy.deepcopy(ds.meta)
-    meta.record("label", {**provenance, "episodes": ds.num_episodes})
+    entry = {**provenance, "episodes": ds.num_episodes}
+    if onsets is not None:
+        entry["onset_refinement"] = _refinement(staging, ds.num_episodes).to_json()
+    meta.record("label", entry)
     features = {**ds.features, **schema.dataset_features(labels=True)}
     features = {k: v for k, v in features.items()
                 if k in ds.features or k in schema.LABEL_KEYS}
