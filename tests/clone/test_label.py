@@ -224,7 +224,9 @@ def test_provenance_is_what_the_run_used_and_a_changed_resume_is_refused(touch_d
     entry = open_dataset("test/touch", report.root).meta.history[-1]
     assert entry["op"] == "label" and entry["content_version"] == "1.1"
     p = entry["params"]
-    assert set(p) == {"source", "clone_model_sha256", "rig", "object_assets", "replay", "tactile", "fps", "episodes"}
+    assert set(p) == {"source", "clone_model_sha256", "rig", "object_assets", "replay", "tactile", "fps", "episodes",
+                      "onsets"}
+    assert p["onsets"] == {"source": "clone"}  # no audio refinement was asked for
     assert p["source"] == {"repo_id": "test/touch", "root": str(root), "content_version": "1.0"}
     plate = assets["plate"].resolve()
     scene = build_scene(RigConfig(), [ObjectPlacement("plate", asset=plate)])
@@ -237,7 +239,9 @@ def test_provenance_is_what_the_run_used_and_a_changed_resume_is_refused(touch_d
                         "hand_xml": str(rig.hand_xml), "hand_xml_sha256": sha16(rig.hand_xml)}
     assert p["object_assets"] == {"plate": {"path": str(plate), "sha256": sha16(plate)}}
     assert p["replay"] == {"mode": "kinematic", "contacts": "all", "frictionloss": False,
-                           "joint_velocity": "positions", "smoothing_s": 0.05}
+                           "joint_velocity": "positions", "smoothing_s": 0.05, "object_smoothing_s": None,
+                           "object_filter": "hand", "object_window_s": 0.3, "object_fit_tolerance": 2.0,
+                           "object_fit_max_m": 0.002}
     dt = 0.015
     assert p["tactile"] == pytest.approx({
         "slip_threshold": 0.004, "m_max": 0.05, "onset_pulse_s": 3 * dt, "onset_refractory_s": 2 * dt,
