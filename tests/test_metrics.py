@@ -136,7 +136,10 @@ def test_undefined_scores_are_shown_as_undefined():
     ref = _split_with_events()
     zeros = np.zeros_like(ref["onset"])
     table = metrics.score_table(_score(ref, zeros, zeros))
-    lines = {line.split()[0]: line for line in table.splitlines() if line.split()}
+    lines: dict[str, str] = {}
+    for line in table.splitlines():
+        if line.split():
+            lines.setdefault(line.split()[0], line)  # the first row of each name (the footer starts "mean (n):")
     assert "nan" not in table and "1.000" not in table
     ring = lines["ring"].split()
     assert ring[:4] == ["ring", metrics.UNDEFINED, metrics.UNDEFINED, metrics.UNDEFINED]
