@@ -38,10 +38,13 @@ class TrainPolicyConfig(PPOConfig):
     seed: int = 0
     #: override the task's gymnasium id
     env_id: str | None = None
-    #: subproc | dummy (dummy is always used for a single env)
-    vec: str = "subproc"
+    #: workers (one process per CPU, each stepping its share of the envs) | subproc (one process per env) |
+    #: dummy (in this process; always used for a single env)
+    vec: str = "workers"
     #: auto | cpu | cuda
     device: str = "auto"
+    #: auto (bf16 where the device computes it natively, else fp32) | fp32 | bf16
+    precision: str = "auto"
     #: default outputs/policies/<task>/<tactile>/seed<k>
     output_dir: str | None = None
     #: evaluate every this many env steps (0: only at the end)
@@ -70,18 +73,18 @@ def main(argv: list[str] | None = None):
     # 2. PPO with our policy (fresh, or continued from last.zip)
     last = out / "last.zip"
     if cfg.resume and last.exists():
-        model = load_ppo(last, env=venv, device=device)
+        model = load_ppo(last, env=venv, device=device, precision=cfg.precision)
         print(f"resuming {last} at {model.num_timesteps:,d} steps")
     else:
         if cfg.resume:
             print(f"--resume: no {last} yet, starting fresh")
         elif (out / "eval.csv").exists():
             (out / "eval.csv").unlink()  # a fresh run starts a fresh log
-        model = make_ppo(venv, cfg, seed=cfg.seed, device=device, verbose=cfg.verbose)
+        model = make_ppo(venv, cfg, seed=cfg.seed, device=device, verbose=cfg.verbose, precision=cfg.precision)
     counts = count_parameters(model)
     print(f"{cfg.task} / {cfg.tactile} / seed {cfg.seed}: {gym_id}, {cfg.n_envs} envs × {cfg.n_steps} steps, "
           f"minibatch {model.batch_size}, {cfg.total_steps:,d} steps, {counts['total']:,d} parameters, "
-          f"device {model.device} → {out}")
+          f"device {model.device}, {model.policy.features_extractor.precision} → {out}")
 
     # 3. learn, with a progress bar and the periodic evaluation (eval.csv, last/best.zip, learning curve)
     evaluator = PeriodicEval(eval_env, out, cfg.eval_every, cfg.eval_episodes, config=cfg,

@@ -248,3 +248,154 @@ def test_policy_zip_says_its_task_and_tactile_variant(tmp_path, load_recipe):
     (tmp_path / "other.zip").write_bytes((run / "last.zip").read_bytes()[:0] or b"PK\x05\x06" + b"\x00" * 18)
     with pytest.raises(ValueError, match="not a policy saved by"):
         policy_task_and_variant(tmp_path / "other.zip")
+
+
+# ── throughput path (issue 13): precision, shared encoder, worker vec env ─────────────────────────────
+def _linear(i: int, o: int) -> int:
+    return i * o + o
+
+
+def test_shared_encoder_counts_the_papers_parameters():
+    # Worked from the layer sizes (ours: the paper gives only the totals, ~378K with ~11 % in the encoder and
+    # ~89 % in the two heads, for the 23-D action space with the 12-D tactile vector).
+    pointnet = _linear(3, 32) + _linear(32, 64) + _linear(64, 64) + _linear(64, 256)  # 128+2112+4160+16640
+    proprio = _linear(46, 128) + _linear(128, 64)  # 6016 + 8256
+    tactile = _linear(12, 64) + _linear(64, 64)  # 832 + 4160
+    encoder = pointnet + proprio + tactile
+    features = 256 + 64 + 64
+    head = _linear(features, 256) + _linear(256, 256)
+    heads = 2 * head + _linear(256, 23) + 23 + _linear(256, 1)  # actor, critic, action mean, log σ, value
+    assert (pointnet, proprio, tactile, encoder, heads) == (23_040, 14_272, 4_992, 42_304, 334_895)
+    assert abs(encoder + heads - 378_000) / 378_000 < 0.01
+    assert round(100 * encoder / (encoder + heads)) == 11 and round(100 * heads / (encoder + heads)) == 89
+
+    policy = build_policy(action_dim=23, tactile_dim=12)
+    counts = count_parameters(policy)
+    assert counts["extractor.point_cloud"] == pointnet and counts["extractor"] == encoder
+    assert counts["total"] == encoder + heads
+    # one encoder for actor and critic, run once per minibatch
+    assert policy.share_features_extractor and policy.pi_features_extractor is policy.vf_features_extractor
+    assert "extractor (critic copy)" not in counts
+    calls = []
+    policy.features_extractor.branches["point_cloud"].register_forward_hook(lambda *a: calls.append(1))
+    obs = _batch(policy.observation_space, 16)
+    policy.evaluate_actions(obs, torch.zeros(16, 23))
+    assert len(calls) == 1
+
+
+def test_pointnet_masked_max_equals_a_per_cloud_max_over_valid_points():
+    torch.manual_seed(1)
+    net = PointNet((8, 16), 12, torch.nn.ELU).eval()
+    pts = torch.randn(5, 20, 3)
+    pts[0, :7] = 0.0  # leading missing points: the first valid point is not row 0
+    pts[1, ::2] = 0.0
+    pts[2] = 0.0  # no valid point at all
+    pts[3, -1] = 0.0
+    with torch.no_grad():
+        got = net(pts)
+        for b in range(5):
+            keep = pts[b].abs().sum(-1) > 0
+            pooled = net.point_mlp(pts[b, keep]).max(dim=0).values if keep.any() else torch.zeros(16)
+            torch.testing.assert_close(got[b], net.project(pooled), rtol=0, atol=1e-6)
+
+
+def test_precision_auto_is_bf16_only_where_the_cpu_has_native_bf16(tmp_path, monkeypatch):
+    from vibeact.policy import precision as prec
+
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nflags\t\t: fpu sse2 avx2 avx512f avx512_bf16 amx_tile amx_bf16\n")
+    assert prec.cpu_bf16_flags(str(info)) == ("amx_bf16", "avx512_bf16")
+    plain = tmp_path / "cpuinfo-avx2"
+    plain.write_text("processor\t: 0\nflags\t\t: fpu sse2 avx avx2 fma\n")
+    assert prec.cpu_bf16_flags(str(plain)) == ()
+    assert prec.cpu_bf16_flags(str(tmp_path / "absent")) == ()
+    monkeypatch.setattr(prec, "cpu_bf16_flags", lambda: ("amx_bf16",))
+    assert prec.resolve_precision("auto", "cpu") == "bf16"
+    monkeypatch.setattr(prec, "cpu_bf16_flags", lambda: ())
+    assert prec.resolve_precision("auto", "cpu") == "fp32"
+    assert prec.resolve_precision("bf16", "cpu") == "bf16" and prec.resolve_precision("fp32", "cpu") == "fp32"
+    with pytest.raises(ValueError, match="precision"):
+        prec.resolve_precision("fp16", "cpu")
+
+
+def test_bf16_and_fp32_give_the_same_actions_and_values_within_bound():
+    torch.manual_seed(0)
+    policy = build_policy(action_dim=23, tactile_dim=12).eval()
+    space = policy.observation_space
+    rng = np.random.default_rng(0)
+    obs = {k: torch.as_tensor(rng.uniform(-1, 1, (64, *s.shape)).astype(np.float32)) for k, s in space.items()}
+    obs["point_cloud"][:, -20:] = 0.0
+    out = {}
+    for p in ("fp32", "bf16"):
+        policy.features_extractor.precision = p
+        with torch.no_grad():
+            feats = policy.extract_features(obs)
+            latent_pi, latent_vf = policy.mlp_extractor(feats)
+            out[p] = (feats, policy.action_net(latent_pi), policy.value_net(latent_vf))
+    # bf16 keeps 8 significant bits (unit round-off 2^-9 ≈ 0.2 %); over the extractor's ≤ 4 autocast layers
+    # the error grows to about 1 % of the signal's scale, so we allow 3 % of the fp32 output's RMS.
+    for name, a, b in zip(("features", "action mean", "value"), out["fp32"], out["bf16"], strict=True):
+        assert b.dtype == torch.float32, name
+        scale = a.pow(2).mean().sqrt()
+        err = (a - b).abs().max()
+        assert err <= 0.03 * scale, (name, float(err), float(scale))
+        assert err > 0, name  # the bf16 branch really ran in bf16
+
+
+def test_worker_vec_env_steps_like_a_dummy_vec_env():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from vibeact.policy.vec_env import WorkerVecEnv
+
+    fns = [lambda: DummyRigEnv("onset", episode_length=4) for _ in range(5)]
+    ref, venv = DummyVecEnv(fns), WorkerVecEnv(fns, n_workers=2, start_method="fork")
+    try:
+        assert [len(s) for s in venv.slices] == [3, 2]
+        for v in (ref, venv):
+            v.seed(7)
+        obs_r, obs_w = ref.reset(), venv.reset()
+        for k in obs_r:
+            np.testing.assert_array_equal(obs_w[k], obs_r[k])
+        rng = np.random.default_rng(0)
+        ended = []
+        for _ in range(6):  # crosses an episode end: auto-reset and terminal_observation
+            a = rng.uniform(-1, 1, (5, 5)).astype(np.float32)
+            (o_r, r_r, d_r, i_r), (o_w, r_w, d_w, i_w) = ref.step(a), venv.step(a)
+            for k in o_r:
+                np.testing.assert_array_equal(o_w[k], o_r[k])
+            np.testing.assert_array_equal(r_w, r_r)
+            np.testing.assert_array_equal(d_w, d_r)
+            assert [sorted(i) for i in i_w] == [sorted(i) for i in i_r]
+            if d_w.all():
+                ended.append(i_w[0])
+                for k in o_r:
+                    np.testing.assert_array_equal(i_w[3]["terminal_observation"][k], i_r[3]["terminal_observation"][k])
+        assert len(ended) == 1 and "terminal_observation" in ended[0]
+        venv.set_attr("episode_length", 9, indices=[1, 4])
+        assert venv.get_attr("episode_length") == [4, 9, 4, 4, 9]
+        assert venv.env_method("get_wrapper_attr", "episode_length", indices=[4, 0]) == [9, 4]
+    finally:
+        venv.close()
+        ref.close()
+
+
+def test_checkpoint_trained_on_the_new_path_loads_and_acts_identically(tmp_path):
+    from vibeact.policy.ppo import policy_metadata
+    from vibeact.policy.vec_env import WorkerVecEnv
+
+    venv = WorkerVecEnv([lambda: DummyRigEnv("full") for _ in range(4)], n_workers=2, start_method="fork")
+    try:
+        cfg = PPOConfig(n_envs=4, n_steps=8, batch_size=16, n_epochs=2)
+        model = make_ppo(venv, cfg, seed=0, device="cpu", precision="bf16")
+        model.learn(total_timesteps=64)
+    finally:
+        venv.close()
+    path = save_ppo(model, tmp_path / "bf16", cfg)
+    assert policy_metadata(path)["precision"] == "bf16"
+    obs = _obs_batch(DummyRigEnv("full"), 8, seed=5)
+    before, _ = model.predict(obs, deterministic=True)
+    again = load_ppo(path, device="cpu", precision="bf16")
+    np.testing.assert_array_equal(again.predict(obs, deterministic=True)[0], before)
+    as_fp32 = load_ppo(path, device="cpu", precision="fp32")
+    assert as_fp32.policy.features_extractor.precision == "fp32"
+    np.testing.assert_allclose(as_fp32.predict(obs, deterministic=True)[0], before, rtol=0, atol=0.05)

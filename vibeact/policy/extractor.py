@@ -47,11 +47,15 @@ class VibeActExtractor(BaseFeaturesExtractor):
         Widths of the proprioception and tactile MLPs (the last one is the branch's output width).
     activation
         Activation class, or its name (``"relu"``, ``"elu"``, ``"tanh"``, ``"gelu"``).
+    precision
+        ``"fp32"``, or ``"bf16"``: the branches run under bfloat16 autocast and the features come back as
+        float32, so the actor and critic heads, the distribution and the losses stay float32.
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, pointnet_dims: Sequence[int] = (64, 128, 256),
                  pointnet_out: int = 128, proprio_dims: Sequence[int] = (128, 128),
-                 tactile_dims: Sequence[int] = (64, 64), activation: type[nn.Module] | str = nn.ReLU):
+                 tactile_dims: Sequence[int] = (64, 64), activation: type[nn.Module] | str = nn.ReLU,
+                 precision: str = "fp32"):
         if not isinstance(observation_space, gym.spaces.Dict):
             raise TypeError(f"VibeActExtractor expects a gymnasium spaces.Dict observation space with keys "
                             f"{OBSERVATION_KEYS}, got {type(observation_space).__name__}")
@@ -63,6 +67,8 @@ class VibeActExtractor(BaseFeaturesExtractor):
         if not present:
             raise ValueError(f"observation space has none of the keys {OBSERVATION_KEYS}")
         act = activation_class(activation)
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be 'fp32' or 'bf16' (resolve 'auto' first), got {precision!r}")
 
         branches: dict[str, nn.Module] = {}
         widths: dict[str, int] = {}
@@ -85,9 +91,15 @@ class VibeActExtractor(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim=sum(widths.values()))
         self.branches = nn.ModuleDict(branches)
         self.branch_dims = widths
+        self.precision = precision
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
-        return torch.cat([net(observations[key].float()) for key, net in self.branches.items()], dim=-1)
+        if self.precision == "fp32":
+            return torch.cat([net(observations[key].float()) for key, net in self.branches.items()], dim=-1)
+        device_type = next(iter(observations.values())).device.type
+        with torch.autocast(device_type=device_type, dtype=torch.bfloat16):
+            feats = [net(observations[key]) for key, net in self.branches.items()]
+        return torch.cat(feats, dim=-1).float()
 
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "elu": nn.ELU, "tanh": nn.Tanh, "gelu": nn.GELU}

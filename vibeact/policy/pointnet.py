@@ -49,8 +49,12 @@ class PointNet(nn.Module):
         if points.ndim != 3:
             raise ValueError(f"PointNet expects a (batch, points, 3) point cloud, got shape {tuple(points.shape)}")
         valid = points.abs().sum(dim=-1) > 0  # (B, N): all-zero rows are missing points
-        feats = self.point_mlp(points)  # (B, N, C)
-        feats = feats.masked_fill(~valid.unsqueeze(-1), float("-inf"))
-        pooled = feats.max(dim=1).values
+        # A missing point is replaced by a copy of its cloud's first valid point before the per-point MLP: the
+        # max over a set with duplicates is the max over the set, so this masks exactly, at the cost of a
+        # (B, N, 3) select instead of a (B, N, C) fill of the features and its backward.
+        first = valid.to(torch.uint8).argmax(dim=1)  # (B,): index of the first valid point (0 if none)
+        anchor = points[torch.arange(points.shape[0], device=points.device), first].unsqueeze(1)  # (B, 1, 3)
+        points = torch.where(valid.unsqueeze(-1), points, anchor)
+        pooled = self.point_mlp(points).amax(dim=1)  # (B, C)
         pooled = torch.where(valid.any(dim=1, keepdim=True), pooled, torch.zeros_like(pooled))
         return self.project(pooled)

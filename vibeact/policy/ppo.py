@@ -36,6 +36,7 @@ from vibeact.policy.extractor import (
     VibeActExtractor,
     activation_class,
 )
+from vibeact.policy.precision import resolve_device, resolve_precision
 from vibeact.tactile import OBSERVATION_VARIANTS, observation_mask
 
 # ── tasks and tactile variants (task ids: vibeact.envs.TASKS) ───────────────────────────────────
@@ -53,12 +54,15 @@ NUM_POINTS = 256
 # ── configuration ──────────────────────────────────────────────────────────────────────────────────
 @dataclass
 class PolicyArch:
-    """Widths of the policy network (about 378K parameters for the 23-D action space)."""
+    """Widths of the policy network: 377,199 parameters for the 23-D action space, 11.2 % of them in the shared
+    encoder and 88.8 % in the two heads (the paper: ~378K, ~11 % / ~89 %; the widths are our choice, the paper
+    gives only these totals; docs/results.md, "PPO throughput")."""
 
-    #: per-point widths: kept narrow, the per-point layers dominate the update cost on a CPU
-    pointnet_dims: list[int] = field(default_factory=lambda: [32, 64, 128])
-    pointnet_out: int = 160
-    proprio_dims: list[int] = field(default_factory=lambda: [128, 128])
+    #: per-point widths: kept narrow, the per-point layers dominate the update cost on a CPU; the pooled
+    #: 64-D feature is projected to 256
+    pointnet_dims: list[int] = field(default_factory=lambda: [32, 64, 64])
+    pointnet_out: int = 256
+    proprio_dims: list[int] = field(default_factory=lambda: [128, 64])
     tactile_dims: list[int] = field(default_factory=lambda: [64, 64])
     #: hidden widths of the actor head and, identically, of the critic head
     head_dims: list[int] = field(default_factory=lambda: [256, 256])
@@ -87,8 +91,12 @@ class PPOConfig:
     policy: PolicyArch = field(default_factory=PolicyArch)
 
 
-def policy_kwargs(arch: PolicyArch | None = None) -> dict[str, Any]:
-    """SB3 ``policy_kwargs`` for :class:`MultiInputActorCriticPolicy` with our extractor and heads."""
+def policy_kwargs(arch: PolicyArch | None = None, precision: str = "fp32") -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` for :class:`MultiInputActorCriticPolicy` with our extractor and heads; one
+    extractor serves actor and critic (``share_features_extractor``), so it runs once per minibatch.
+
+    ``precision``: ``"fp32"`` or ``"bf16"`` (the extractor under bfloat16 autocast; see
+    :mod:`vibeact.policy.precision` for ``"auto"``)."""
     arch = arch or PolicyArch()
     act = activation_class(arch.activation)
     return dict(
@@ -96,6 +104,7 @@ def policy_kwargs(arch: PolicyArch | None = None) -> dict[str, Any]:
         features_extractor_kwargs=dict(
             pointnet_dims=list(arch.pointnet_dims), pointnet_out=arch.pointnet_out,
             proprio_dims=list(arch.proprio_dims), tactile_dims=list(arch.tactile_dims), activation=act,
+            precision=precision,
         ),
         net_arch=dict(pi=list(arch.head_dims), vf=list(arch.head_dims)),
         activation_fn=act,
@@ -105,12 +114,16 @@ def policy_kwargs(arch: PolicyArch | None = None) -> dict[str, Any]:
 
 
 def make_ppo(env, config: PPOConfig | None = None, seed: int | None = 0, device: str = "auto",
-             verbose: int = 0, tensorboard_log: str | None = None) -> PPO:
+             verbose: int = 0, tensorboard_log: str | None = None, precision: str = "auto") -> PPO:
     """SB3 ``PPO`` on ``env`` (a VecEnv or a single env) with our policy and ``config``'s settings.
 
-    The minibatch is capped at ``env.num_envs * n_steps`` (one rollout) when fewer envs run.
+    The minibatch is capped at ``env.num_envs * n_steps`` (one rollout) when fewer envs run. ``device``
+    ``"auto"`` is CUDA where a GPU is visible; ``precision`` ``"auto"`` is bfloat16 where that device computes it
+    natively, float32 elsewhere.
     """
     config = config or PPOConfig()
+    device = resolve_device(device)
+    precision = resolve_precision(precision, device)
     num_envs = getattr(env, "num_envs", 1)
     batch_size = min(config.batch_size, num_envs * config.n_steps)
     return PPO(
@@ -118,7 +131,7 @@ def make_ppo(env, config: PPOConfig | None = None, seed: int | None = 0, device:
         learning_rate=config.learning_rate, n_steps=config.n_steps, batch_size=batch_size,
         n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda, clip_range=config.clip_range,
         ent_coef=config.ent_coef, vf_coef=config.vf_coef, max_grad_norm=config.max_grad_norm,
-        target_kl=config.target_kl, policy_kwargs=policy_kwargs(config.policy), seed=seed, device=device,
+        target_kl=config.target_kl, policy_kwargs=policy_kwargs(config.policy, precision), seed=seed, device=device,
         verbose=verbose, tensorboard_log=tensorboard_log,
     )
 
@@ -165,6 +178,7 @@ def save_ppo(model: PPO, path: str | Path, config: PPOConfig | None = None) -> P
         "observation_space": _space_to_json(model.observation_space),
         "action_space": _space_to_json(model.action_space),
         "ppo_config": asdict(config) if config is not None else None,
+        "precision": model.policy.features_extractor.precision,
     }
     with zipfile.ZipFile(path, "a") as zf:
         zf.writestr(META_NAME, json.dumps(meta, indent=2))
@@ -195,12 +209,15 @@ def _arch_of(model: PPO) -> PolicyArch:
                       head_dims=list(kw["net_arch"]["pi"]), activation=act, log_std_init=kw["log_std_init"])
 
 
-def load_ppo(path: str | Path, env=None, device: str = "auto", **kwargs) -> PPO:
+def load_ppo(path: str | Path, env=None, device: str = "auto", precision: str = "auto", **kwargs) -> PPO:
     """Load a zip written by :func:`save_ppo` with SB3's ``PPO.load``, supplying every object SB3 would
     otherwise unpickle (spaces, policy class and kwargs, schedules) from our JSON instead.
 
     ``env`` (optional) is attached for further training or evaluation; its spaces must match the saved ones.
+    ``device`` and ``precision`` are chosen here as in :func:`make_ppo` (weights are float32 in every case).
     """
+    device = resolve_device(device)
+    precision = resolve_precision(precision, device)
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no policy checkpoint here (expected an SB3 zip written by save_ppo)")
@@ -216,7 +233,7 @@ def load_ppo(path: str | Path, env=None, device: str = "auto", **kwargs) -> PPO:
         "observation_space": _space_from_json(meta["observation_space"]),
         "action_space": _space_from_json(meta["action_space"]),
         "policy_class": MultiInputActorCriticPolicy,
-        "policy_kwargs": policy_kwargs(arch),
+        "policy_kwargs": policy_kwargs(arch, precision),
         "learning_rate": lr,
         "lr_schedule": FloatSchedule(lr),
         "clip_range": meta["clip_range"],

@@ -16,6 +16,7 @@ from tqdm.auto import tqdm
 
 from vibeact.policy.evaluate import EvalStats, append_eval_row, evaluate, plot_learning_curve, read_eval_csv
 from vibeact.policy.ppo import PPOConfig, save_ppo
+from vibeact.policy.vec_env import WorkerVecEnv
 
 
 def import_envs(env_id: str) -> None:
@@ -39,13 +40,21 @@ def _env_fn(env_id: str, tactile: str, env_kwargs: dict) -> Callable[[], gym.Env
     return thunk
 
 
-def make_vec_env(env_id: str, tactile: str, n_envs: int, vec: str = "subproc", **env_kwargs) -> VecEnv:
-    """``n_envs`` copies in a ``SubprocVecEnv`` (``DummyVecEnv`` for one env or ``vec="dummy"``), with
-    episode statistics (``VecMonitor``). Seeding is left to PPO (``env.seed(seed)`` → ``seed + i``)."""
-    if vec not in ("subproc", "dummy"):
-        raise ValueError(f"vec must be 'subproc' or 'dummy', got {vec!r}")
+VEC_KINDS = ("workers", "subproc", "dummy")
+
+
+def make_vec_env(env_id: str, tactile: str, n_envs: int, vec: str = "workers", **env_kwargs) -> VecEnv:
+    """``n_envs`` copies with episode statistics (``VecMonitor``): ``vec="workers"`` one process per CPU, each
+    stepping its slice of the envs (:class:`~vibeact.policy.vec_env.WorkerVecEnv`), ``"subproc"`` SB3's
+    ``SubprocVecEnv`` (one process per env), ``"dummy"`` all in this process (also used for a single env).
+    Seeding is left to PPO (``env.seed(seed)`` → ``seed + i``)."""
+    if vec not in VEC_KINDS:
+        raise ValueError(f"vec must be one of {VEC_KINDS}, got {vec!r}")
     fns = [_env_fn(env_id, tactile, env_kwargs) for _ in range(n_envs)]
-    venv = DummyVecEnv(fns) if n_envs == 1 or vec == "dummy" else SubprocVecEnv(fns)
+    if n_envs == 1 or vec == "dummy":
+        venv = DummyVecEnv(fns)
+    else:
+        venv = WorkerVecEnv(fns) if vec == "workers" else SubprocVecEnv(fns)
     return VecMonitor(venv, info_keywords=())
 
 
