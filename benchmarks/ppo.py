@@ -155,13 +155,13 @@ def main() -> None:
         print(f"\nupdate only: one 768-sample minibatch (forward + backward + Adam), median of {args.update_reps}")
         print(f"{'network':<28} {'precision':>9} {'threads':>7} {'ms':>9} {'speed-up':>9}")
         base = None
-        for label, arch, legacy in (("before (128→160, fill mask)", BEFORE_ARCH, True),
-                                    ("after (64→256, dup mask)", PolicyArch(), False)):
-            for precision in ("fp32", "bf16"):
-                for threads in (1, 2):
-                    s = bench_update(arch, precision, legacy, threads, args.update_reps)
-                    base = base or s
-                    print(f"{label:<28} {precision:>9} {threads:>7} {s * 1e3:9.1f} {base / s:8.2f}x", flush=True)
+        before = ("before (128→160, fill mask)", BEFORE_ARCH, True)
+        after = ("after (64→256, dup mask)", PolicyArch(), False)
+        for (label, arch, legacy), precision, threads in ((before, "fp32", 1), (before, "fp32", 2), (after, "fp32", 1),
+                                                          (after, "fp32", 2), (after, "bf16", 1)):
+            s = bench_update(arch, precision, legacy, threads, args.update_reps)
+            base = base or s
+            print(f"{label:<28} {precision:>9} {threads:>7} {s * 1e3:9.1f} {base / s:8.2f}x", flush=True)
     if args.no_training:
         return
     print(f"\ntraining: cube_rotation/full, 24 envs × 128 steps, minibatch 768, 10 epochs, {args.rollouts} "
