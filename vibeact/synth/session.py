@@ -69,6 +69,7 @@ from vibeact.synth.world import (
     quat_angle,
     quat_mul,
     quat_yaw,
+    switch_off,
 )
 
 SYNTH_FILE = "synth.json"
@@ -261,14 +262,17 @@ def _up_z(q: np.ndarray) -> float:
 
 
 def write_session(out_dir: str | Path, kind: str, seconds: float, seed: int, *, progress: bool = True,
-                  session_id: str | None = None) -> Path:
+                  session_id: str | None = None, ideal: tuple[str, ...] = ()) -> Path:
     """Run one synthetic session of ``kind`` for ``seconds`` and write its raw recording folder."""
-    return run_session(out_dir, kind, seconds, seed, progress=progress, session_id=session_id).path
+    return run_session(out_dir, kind, seconds, seed, progress=progress, session_id=session_id, ideal=ideal).path
 
 
 def run_session(out_dir: str | Path, kind: str, seconds: float, seed: int, *, progress: bool = True,
-                session_id: str | None = None) -> SessionResult:
-    """:func:`write_session`, returning what was made and how long it took."""
+                session_id: str | None = None, ideal: tuple[str, ...] = ()) -> SessionResult:
+    """:func:`write_session`, returning what was made and how long it took.
+
+    ``ideal`` names perturbations of :data:`vibeact.synth.world.PERTURBATIONS` to switch off (error budgets).
+    """
     if kind not in KINDS:
         raise ValueError(f"session kind {kind!r}: expected one of {KINDS}")
     shortest = EPISODE_S[0] + IDLE_S[1] + END_MARGIN_S
@@ -280,6 +284,8 @@ def run_session(out_dir: str | Path, kind: str, seconds: float, seed: int, *, pr
     rngs = _seeds(seed, kind)
     physics = PhysicsParams.sample(rngs["physics"], kind)
     sensors = SensorParams.sample(rngs["sensors"], kind)
+    if ideal:
+        physics, sensors = switch_off(physics, sensors, tuple(ideal))
     synth_params = SynthParams.sample(rngs["synth_params"])
     world = World(physics)
     ik = HandIK(dt=IK_EVERY * schema.CONTROL_DT)
@@ -392,6 +398,7 @@ def run_session(out_dir: str | Path, kind: str, seconds: float, seed: int, *, pr
         "seed": int(seed),
         "kind": kind,
         "seconds": seconds,
+        "switched_off": sorted(ideal),
         "physics": physics.to_json(),
         "sensors": sensors.to_json(),
         "synth": synth_params.to_json(),
@@ -431,7 +438,8 @@ def session_seed(seed: int, index: int) -> int:
 
 
 def synthesize(kind: str, minutes: float, seed: int, out: str | Path, *, session_seconds: float = SESSION_S,
-               workers: int = 1, ray: str | None = None, progress: bool = True) -> list[Path]:
+               workers: int = 1, ray: str | None = None, progress: bool = True,
+               ideal: tuple[str, ...] = ()) -> list[Path]:
     """Synthesize ``minutes`` of ``kind`` sessions (a few minutes each) under ``out``; returns their folders.
 
     Session ``i`` is ``out/<kind>-<seed>-<i:03d>`` with seed :func:`session_seed`; the same arguments give
@@ -447,7 +455,7 @@ def synthesize(kind: str, minutes: float, seed: int, out: str | Path, *, session
     jobs = {f"session {kind}-{seed}-{i:03d}": (out / f"{kind}-{seed}-{i:03d}", kind, seconds, session_seed(seed, i),
                                                 f"synth-{kind}-{seed}-{i:03d}") for i in range(n)}
     results: dict[str, SessionResult] = {}
-    tasks = ((name, (*job, progress and workers <= 1 and not ray)) for name, job in jobs.items())
+    tasks = ((name, (*job, progress and workers <= 1 and not ray, tuple(ideal))) for name, job in jobs.items())
     run_tasks(_one, tasks, where=Where(workers, ray), total=n, on_result=results.__setitem__,
               desc=f"synth {kind}", unit="session", progress=progress)
     ordered = [results[name] for name in jobs]
@@ -456,8 +464,9 @@ def synthesize(kind: str, minutes: float, seed: int, out: str | Path, *, session
     return [r.path for r in ordered]
 
 
-def _one(path: Path, kind: str, seconds: float, seed: int, sid: str, progress: bool) -> SessionResult:
-    return run_session(path, kind, seconds, seed, progress=progress, session_id=sid)
+def _one(path: Path, kind: str, seconds: float, seed: int, sid: str, progress: bool,
+         ideal: tuple[str, ...] = ()) -> SessionResult:
+    return run_session(path, kind, seconds, seed, progress=progress, session_id=sid, ideal=ideal)
 
 
 def summary_table(results: list[SessionResult]) -> str:
