@@ -261,4 +261,6 @@ def table(rows: dict[str, list[Evaluation]]) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    from vibeact.cli import run_recipe
+
+    raise SystemExit(run_recipe(main))

@@ -36,4 +36,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from vibeact.cli import run_recipe
+
+    raise SystemExit(run_recipe(main))

@@ -107,4 +107,6 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    from vibeact.cli import run_recipe
+
+    raise SystemExit(run_recipe(main))

@@ -291,4 +291,6 @@ def sweep_estimator(cfg: SweepConfig) -> dict[int, dict]:
 
 
 if __name__ == "__main__":
-    main()
+    from vibeact.cli import run_recipe
+
+    raise SystemExit(run_recipe(main))

@@ -48,4 +48,6 @@ def main(argv: list[str] | None = None):
 
 
 if __name__ == "__main__":
-    main()
+    from vibeact.cli import run_recipe
+
+    raise SystemExit(run_recipe(main))

@@ -114,4 +114,6 @@ def train(cfg: TrainPolicyConfig, callbacks: Sequence[BaseCallback] = ()) -> Per
 
 
 if __name__ == "__main__":
-    main()
+    from vibeact.cli import run_recipe
+
+    raise SystemExit(run_recipe(main))

@@ -154,3 +154,18 @@ def test_validate_and_attach_audio_commands(tmp_path, capsys, ingested):
     assert main(["attach-audio", "--repo-id", "t/edited", "--root", str(edited), "--from", str(ingested.root)]) == 0
     assert "2 episodes re-attached" in capsys.readouterr().out
     assert main(["validate", "--repo-id", "t/edited", "--root", str(edited)]) == 0
+
+
+def test_a_recipe_ends_a_library_error_with_one_line_and_exit_2(tmp_path):
+    """Recipes run as scripts speak like the CLI: one ``error:`` line naming what is wrong, status 2."""
+    import subprocess
+    import sys
+
+    recipe = Path(__file__).resolve().parents[1] / "recipes" / "eval_estimator.py"
+    missing = tmp_path / "nothing_here"
+    cmd = [sys.executable, str(recipe), f"--checkpoint={missing}", "--dataset.repo_id=x/y", f"--dataset.root={missing}"]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error: ") and str(missing) in lines[0]
+    r = subprocess.run([*cmd, "--debug"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert r.returncode == 1 and "Traceback" in r.stderr

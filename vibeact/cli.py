@@ -318,5 +318,21 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def run_recipe(recipe_main, argv: list[str] | None = None) -> int:
+    """A recipe's ``__main__``: the library's errors end it with one line on stderr and exit status 2, as the
+    ``vibeact`` commands do (``--debug`` anywhere in the arguments shows the traceback)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
+    try:
+        result = recipe_main(argv)
+    except USER_ERRORS as exc:
+        if debug:
+            raise
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    return result if isinstance(result, int) else 0
+
+
 if __name__ == "__main__":
     sys.exit(main())
