@@ -353,21 +353,12 @@ class ContactExtractor:
         out.contacts_per_frame[t] = count
 
 
-def replay_episode(
-    scene: Scene,
-    state: np.ndarray,
-    velocity: np.ndarray,
-    object_poses: dict[str, np.ndarray] | None = None,
-    *,
-    fps: float,
-    params: ReplayParams = ReplayParams(),  # noqa: B008 - frozen dataclass
-    data: mujoco.MjData | None = None,
-    extractor: ContactExtractor | None = None,
-) -> ReplayResult:
-    """Replay one episode: ``state``/``velocity`` (frames, 23), object poses (frames, 7) by object name."""
+def replay_states(scene: Scene, state: np.ndarray, velocity: np.ndarray, object_poses: dict[str, np.ndarray],
+                  fps: float, params: ReplayParams) -> tuple[np.ndarray, np.ndarray]:
+    """The clone's (qpos, qvel) of every frame as the replay sets them: object tracks filtered and velocities
+    differentiated as ``params`` say (labels and the viewer both replay these)."""
     state = np.asarray(state, dtype=np.float64)
     velocity = np.asarray(velocity, dtype=np.float64)
-    n = len(state)
     object_poses = {k: np.asarray(v, dtype=np.float64) for k, v in (object_poses or {}).items()}
     missing = set(scene.objects) - set(object_poses)
     if missing:
@@ -382,7 +373,23 @@ def replay_episode(
     object_vels = {k: object_velocities(v, fps, window) for k, v in object_poses.items()}
     if params.joint_velocity == "positions":
         velocity = joint_velocities(state, fps, params.smoothing_s)
-    qpos, qvel = scene.episode_states(state, velocity, object_poses, object_vels)
+    return scene.episode_states(state, velocity, object_poses, object_vels)
+
+
+def replay_episode(
+    scene: Scene,
+    state: np.ndarray,
+    velocity: np.ndarray,
+    object_poses: dict[str, np.ndarray] | None = None,
+    *,
+    fps: float,
+    params: ReplayParams = ReplayParams(),  # noqa: B008 - frozen dataclass
+    data: mujoco.MjData | None = None,
+    extractor: ContactExtractor | None = None,
+) -> ReplayResult:
+    """Replay one episode: ``state``/``velocity`` (frames, 23), object poses (frames, 7) by object name."""
+    n = len(state)
+    qpos, qvel = replay_states(scene, state, velocity, object_poses or {}, fps, params)
     model = scene.model
     data = data or mujoco.MjData(model)
     extractor = extractor or ContactExtractor(scene)

@@ -105,6 +105,7 @@ class RunRecorder:
                  chunk_rows: int = CHUNK_ROWS) -> None:
         self.final = Path(out_dir)
         # held until finish / close_partial / abort: a second recorder on the same folder is refused at once
+        self._check_free()  # before taking the lock: a live holder found here is another recorder, never this one
         self._lock = DatasetLock(self.final, job="record").acquire()
         try:
             self._check_free()
@@ -147,7 +148,7 @@ class RunRecorder:
     def leftover_message(final: Path) -> str:
         tmp = partial_dir(final)
         holder = current_holder(final)
-        if holder is not None and holder.pid != os.getpid():  # this process's own lock (the caller's) is no run
+        if holder is not None:
             return f"{tmp}: a run is being recorded there now by {holder.describe()}; record under a new folder"
         return (f"{tmp}: the partial folder of an earlier run recorded to {final} that did not finish (it crashed "
                 f"or was interrupted; {tmp / PROGRESS_FILE} lists its episodes). A robot run cannot be "

@@ -442,19 +442,16 @@ def replay_kinematics(ds, episode: int, cols: Mapping[str, np.ndarray], rig=None
     """Replay an episode's recorded states in the clone as labelling does: body poses (frames, nbody, 3/4)
     and the fingertip contacts of every frame; returns ``(scene, xpos, xquat, contacts)``."""
     from vibeact.clone.label import scene_for
-    from vibeact.clone.replay import joint_velocities, object_velocities, replay_scene
+    from vibeact.clone.replay import replay_scene, replay_states
     from vibeact.clone.scene import RigConfig
 
     params = _replay_params(ds)
     assets = _object_assets(ds) if object_assets is None else object_assets
     scene = replay_scene(scene_for(ds, rig or RigConfig(), assets), params)
     state = np.asarray(cols[schema.STATE_KEY], dtype=np.float64)
-    velocity = np.asarray(cols[schema.VELOCITY_KEY], dtype=np.float64)
-    if params.joint_velocity == "positions":
-        velocity = joint_velocities(state, ds.fps, params.smoothing_s)
     poses = {o: np.asarray(cols[schema.object_pose_key(o)], dtype=np.float64) for o in ds.objects}
-    vels = {o: object_velocities(p, ds.fps, params.smoothing_s) for o, p in poses.items()}
-    qpos, qvel = scene.episode_states(state, velocity, poses, vels)
+    qpos, qvel = replay_states(scene, state, np.asarray(cols[schema.VELOCITY_KEY], dtype=np.float64), poses, ds.fps,
+                               params)
     model, data = scene.model, mujoco.MjData(scene.model)
     reader = ContactReader.of_scene(scene)
     n = len(state)
