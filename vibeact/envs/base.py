@@ -332,6 +332,12 @@ class RigEnv(gym.Env):
             fr.normal_force[0].copy()
 
     # ── snapshot ──
+    def place_rig(self, q: np.ndarray) -> None:
+        """Set the rig's 23 joints to ``q`` and every object to its nominal pose (no forward pass)."""
+        self.data.qpos[self.scene.qpos_adr] = q
+        for p in self.objects:
+            self.set_object_pose(p.name, p.pose)
+
     def snapshot(self) -> Snapshot:
         mujoco.mj_getState(self.model, self.data, self._state, _STATE_SPEC)
         return Snapshot(self._state.copy(), self.targets.copy())
@@ -353,9 +359,7 @@ class RigEnv(gym.Env):
             # Can-Climb grasp misses the can (docs/tasks.md); so a fresh and a used env can differ for one seed
             self._compile(mass_scale=mass_scale)
             mujoco.mj_resetData(self.model, self.data)
-            self.data.qpos[self.scene.qpos_adr] = self.scene.home_q
-            for p in self.objects:
-                self.set_object_pose(p.name, p.pose)
+            self.place_rig(self.scene.home_q)
             self.apply_targets(self.scene.home_q)
             mujoco.mj_forward(self.model, self.data)
             self._pregrasp()

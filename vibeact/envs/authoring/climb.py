@@ -80,9 +80,7 @@ def author(task: str) -> dict:
     pos_err, rot_err = ik.error()
     q = env.scene.home_q.copy()
     q[: schema.NUM_ARM_JOINTS] = arm
-    d.qpos[env.scene.qpos_adr] = q
-    for p in env.objects:
-        env.set_object_pose(p.name, p.pose)
+    env.place_rig(q)
     mujoco.mj_forward(m, d)
     site = env._palm_site
     touch = finger_ik(env, site, _goals(env, 0.0), Q0.copy())

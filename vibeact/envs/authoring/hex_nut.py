@@ -60,9 +60,7 @@ def author_grasp(path: Path = GRASP_FILE) -> dict:
     corr = {f: np.zeros(3) for f in AUTHOR_TIPS}
     for _ in range(AUTHOR_ROUNDS):
         mujoco.mj_resetData(m, d)
-        d.qpos[env.scene.qpos_adr] = q
-        for p in env.objects:
-            env.set_object_pose(p.name, p.pose)
+        env.place_rig(q)
         mujoco.mj_forward(m, d)
         r, p = d.site_xmat[site].reshape(3, 3).copy(), d.site_xpos[site].copy()
         hand = finger_ik(env, site, {f: r.T @ (want[f] + corr[f] - p) for f in AUTHOR_TIPS}, q0)

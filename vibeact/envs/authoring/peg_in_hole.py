@@ -43,9 +43,7 @@ def author_grasp(path: Path = GRASP_FILE) -> dict:
         arm = ik.solve(np.asarray(PALM_START))
     ik_err = float(np.linalg.norm(ik.palm_position() - np.asarray(PALM_START)))
     q[: schema.NUM_ARM_JOINTS] = arm
-    d.qpos[env.scene.qpos_adr] = q
-    for p in env.objects:
-        env.set_object_pose(p.name, p.pose)
+    env.place_rig(q)
     mujoco.mj_forward(m, d)
     site = env._palm_site
     px, py, pz = AUTHOR_PEG[:3]
