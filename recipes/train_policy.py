@@ -10,8 +10,10 @@
     python recipes/train_policy.py --task=cube_rotation --tactile=full --seed=0 --resume=true
 
 Writes to ``--output_dir`` (default ``outputs/policies/<task>/<tactile>/seed<k>``): ``eval.csv`` (timesteps,
-mean return, success rate, drop rate every ``--eval_every`` steps), ``last.zip``, ``best.zip`` (SB3 zips, loaded
-with ``vibeact.policy.ppo.load_ppo``) and ``learning_curve.png``. Every PPO setting is a flag (``--n_steps``,
+mean return, success rate, drop rate every ``--eval_every`` steps), ``train.csv`` (the training episodes' mean
+return per rollout), ``last.zip`` (also every ``--checkpoint_every`` steps; written atomically, so a killed run
+resumes from it and drops the log rows that came after it), ``best.zip`` (SB3 zips, loaded with
+``vibeact.policy.ppo.load_ppo``) and ``learning_curve.png``. Every PPO setting is a flag (``--n_steps``,
 ``--batch_size``, ``--learning_rate``, …; the network widths under ``--policy.*``). ``--env_id`` overrides the
 task's env (tests, custom envs; ``module:Id`` imports the module first).
 """
@@ -52,6 +54,8 @@ class TrainPolicyConfig(PPOConfig):
     #: evaluate every this many env steps (0: only at the end)
     eval_every: int = 100_000
     eval_episodes: int = 10
+    #: also save last.zip every this many env steps between evaluations (0: only at evaluations)
+    checkpoint_every: int = 24_576
     #: continue from <output_dir>/last.zip
     resume: bool = False
     progress: bool = True
@@ -94,7 +98,8 @@ def train(cfg: TrainPolicyConfig, callbacks: Sequence[BaseCallback] = ()) -> Per
 
     # 3. learn, with a progress bar and the periodic evaluation (eval.csv, last/best.zip, learning curve)
     evaluator = PeriodicEval(eval_env, out, cfg.eval_every, cfg.eval_episodes, config=cfg,
-                             seed=10_000 + 1_000 * cfg.seed, title=f"{cfg.task} · {cfg.tactile} · seed {cfg.seed}")
+                             seed=10_000 + 1_000 * cfg.seed, title=f"{cfg.task} · {cfg.tactile} · seed {cfg.seed}",
+                             checkpoint_every=cfg.checkpoint_every)
     callbacks = [evaluator, *callbacks] + ([ProgressBar(cfg.total_steps, desc=f"{cfg.task}/{cfg.tactile}")]
                                            if cfg.progress else [])
     remaining = max(cfg.total_steps - model.num_timesteps, 0)

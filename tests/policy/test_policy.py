@@ -4,6 +4,7 @@ save/reload), and the train / eval recipes on a tiny dummy env with the rig's ob
 from __future__ import annotations
 
 import math
+import shutil
 import sys
 
 import gymnasium as gym
@@ -150,6 +151,43 @@ def test_train_recipe_writes_eval_csv_checkpoints_and_curve_and_resumes(tmp_path
     train.main([*argv, "--total_steps=96", "--resume=true"])
     assert [r["timesteps"] for r in read_eval_csv(out / "eval.csv")] == [32, 64, 96]
     assert load_ppo(out / "last.zip", device="cpu").num_timesteps == 96
+
+
+def test_a_killed_run_resumes_from_its_checkpoint_and_drops_the_rows_logged_after_it(tmp_path, load_recipe):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from vibeact.policy.evaluate import read_eval_csv
+
+    train = load_recipe("train_policy")
+    out = tmp_path / "run"
+    argv = [*TINY, "--task=cube_rotation", "--tactile=full", "--seed=0", f"--output_dir={out}", "--eval_every=0"]
+
+    seen: list[int] = []
+
+    class LastZipAtRolloutEnd(BaseCallback):  # runs after the evaluator's rollout-end hook
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            seen.append(load_ppo(out / "last.zip", device="cpu").num_timesteps if (out / "last.zip").exists()
+                        else -1)
+
+    # one rollout is 2 envs × 16 steps: checkpoints every 32 steps land at every rollout end, with no evaluation
+    train.train(train.draccus.parse(train.TrainPolicyConfig, args=[*argv, "--total_steps=64",
+                                                                       "--checkpoint_every=32"]),
+                callbacks=[LastZipAtRolloutEnd()])
+    assert seen == [32, 64]
+    shutil.copy(out / "last.zip", tmp_path / "at64.zip")
+
+    train.main([*argv, "--total_steps=96", "--resume=true"])
+    assert [r["timesteps"] for r in read_eval_csv(out / "eval.csv")] == [64, 96]
+    # the run is "killed" after logging 96 but before its checkpoint: last.zip is still the one at 64
+    shutil.copy(tmp_path / "at64.zip", out / "last.zip")
+    train.main([*argv, "--total_steps=128", "--resume=true"])
+    assert [r["timesteps"] for r in read_eval_csv(out / "eval.csv")] == [64, 128]
+    steps = [int(line.split(",")[0]) for line in (out / "train.csv").read_text().splitlines()[1:]]
+    assert steps == [32, 64, 96, 128]  # 96 logged once: by the training that reached it again
+    assert not list(out.glob(".*tmp*"))  # no temporary checkpoint left behind
 
 
 def test_eval_recipe_prints_the_success_table_over_tasks_variants_and_seeds(tmp_path, capsys, load_recipe):

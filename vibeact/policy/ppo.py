@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -169,7 +170,9 @@ def save_ppo(model: PPO, path: str | Path, config: PPOConfig | None = None) -> P
     if path.suffix != ".zip":
         path = path.with_suffix(".zip")
     path.parent.mkdir(parents=True, exist_ok=True)
-    model.save(path)
+    # written beside the target and renamed over it: a run killed while saving keeps its previous checkpoint
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}.zip")
+    model.save(tmp)
     arch = _arch_of(model)
     meta = {
         "policy": asdict(arch),
@@ -180,8 +183,12 @@ def save_ppo(model: PPO, path: str | Path, config: PPOConfig | None = None) -> P
         "ppo_config": asdict(config) if config is not None else None,
         "precision": model.policy.features_extractor.precision,
     }
-    with zipfile.ZipFile(path, "a") as zf:
-        zf.writestr(META_NAME, json.dumps(meta, indent=2))
+    try:
+        with zipfile.ZipFile(tmp, "a") as zf:
+            zf.writestr(META_NAME, json.dumps(meta, indent=2))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 

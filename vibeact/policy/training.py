@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -91,8 +92,12 @@ class PeriodicEval(BaseCallback):
     ``last.zip`` and, on a new best (success rate, then mean return), ``best.zip``; redraw the curve."""
 
     def __init__(self, eval_env: gym.Env, output_dir: str | Path, eval_every: int, episodes: int,
-                 config: PPOConfig | None = None, seed: int = 10_000, title: str = ""):
+                 config: PPOConfig | None = None, seed: int = 10_000, title: str = "", checkpoint_every: int = 0):
         super().__init__()
+        #: also save ``last.zip`` every this many steps between evaluations (0: only at evaluations), so a
+        #: killed run resumes close to where it stopped
+        self.checkpoint_every = checkpoint_every
+        self.train_csv = Path(output_dir) / "train.csv"
         self.eval_env = eval_env
         self.dir = Path(output_dir)
         self.eval_every = eval_every
@@ -106,6 +111,10 @@ class PeriodicEval(BaseCallback):
         self.history: list[tuple[int, EvalStats]] = []
 
     def _on_training_start(self) -> None:
+        # a resumed run continues from last.zip: rows logged after that checkpoint belong to lost training
+        truncate_csv(self.csv, self.num_timesteps)
+        truncate_csv(self.train_csv, self.num_timesteps)
+        self._next_ckpt = self._after(self.checkpoint_every)
         if self.csv.exists():  # resumed run: keep the best score and the eval schedule
             rows = read_eval_csv(self.csv)
             for r in rows:
@@ -118,10 +127,30 @@ class PeriodicEval(BaseCallback):
     def _on_step(self) -> bool:
         return True
 
+    def _after(self, every: int) -> int | None:
+        return (self.num_timesteps // every + 1) * every if every > 0 else None
+
     def _on_rollout_end(self) -> None:
+        self.log_rollout()
         if self._next is not None and self.num_timesteps >= self._next:
             self.run_eval()
             self._next = (self.num_timesteps // self.eval_every + 1) * self.eval_every
+            self._next_ckpt = self._after(self.checkpoint_every)
+        elif self._next_ckpt is not None and self.num_timesteps >= self._next_ckpt:
+            save_ppo(self.model, self.dir / "last.zip", self.config)
+            self._next_ckpt = self._after(self.checkpoint_every)
+
+    def log_rollout(self) -> None:
+        """One ``train.csv`` row per rollout: the training episodes' mean return and length over SB3's window
+        of the last 100 finished episodes (the fine learning curve between evaluations)."""
+        ep = list(self.model.ep_info_buffer or [])
+        new = not self.train_csv.exists()
+        with self.train_csv.open("a", newline="") as f:
+            if new:
+                f.write("timesteps,episodes,mean_return,mean_length\n")
+            ret = sum(e["r"] for e in ep) / len(ep) if ep else math.nan
+            length = sum(e["l"] for e in ep) / len(ep) if ep else math.nan
+            f.write(f"{self.num_timesteps},{len(ep)},{ret:.6g},{length:.6g}\n")
 
     def _on_training_end(self) -> None:
         if self.num_timesteps != self.last_eval:
@@ -143,3 +172,19 @@ class PeriodicEval(BaseCallback):
         tqdm.write(f"[eval @ {self.num_timesteps:,d}] return {stats.mean_return:.2f} ± {stats.std_return:.2f}  "
                    f"success {stats.success_rate:.0%}  drop {stats.drop_rate:.0%}  ({stats.episodes} episodes)")
         return stats
+
+
+def truncate_csv(path: Path, max_timesteps: int) -> None:
+    """Drop the rows of a log whose ``timesteps`` exceed ``max_timesteps`` (atomic rewrite; no-op when none)."""
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    if not lines:
+        return
+    col = lines[0].rstrip("\n").split(",").index("timesteps")
+    keep = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and int(float(ln.split(",")[col])) <= max_timesteps]
+    if len(keep) == len(lines):
+        return
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text("".join(keep))
+    os.replace(tmp, path)
