@@ -8,8 +8,11 @@ Paths (all on the CPU, ``--paths`` picks and orders them):
 
 * ``before``: the code as of issue 13: ``SubprocVecEnv`` (one process per env), PointNet 3→32→64→128 pooled
   and projected to 160, masked max by filling the (B, N, C) features, float32;
-* ``after``: ``WorkerVecEnv`` (one process per CPU), PointNet 3→32→64→64 projected to 256 (the paper's
-  ~11 % encoder share), masked max by duplicating a valid point, precision ``auto`` (bf16 only where native);
+* ``dup``: ``WorkerVecEnv`` (one process per CPU), PointNet 3→32→64→64 projected to 256 (the paper's
+  ~11 % encoder share), masked max by duplicating a valid point, autograd through every point, precision
+  ``auto`` (bf16 only where native): the first round of this work;
+* ``after``: ``dup`` with the max's winners found without autograd in cache-sized chunks and only the winners
+  (one point per channel and cloud) run with autograd: the same values and gradients;
 * ``after-bf16``: ``after`` with bfloat16 autocast forced (on a CPU without native bf16 it is emulated);
 * ``after-dummy``: ``after`` with every env in the learner process (what the vectorisation buys).
 
@@ -43,11 +46,12 @@ from vibeact.policy.training import make_vec_env  # noqa: E402
 ENV_ID = "vibeact/CubeRotation-v0"
 #: the widths before issue 13 (pointnet 3→32→64→128 → 160, proprio 128→128)
 BEFORE_ARCH = PolicyArch(pointnet_dims=[32, 64, 128], pointnet_out=160, proprio_dims=[128, 128])
-PATHS = {  # name: (arch, vec, precision, legacy masking)
-    "before": (BEFORE_ARCH, "subproc", "fp32", True),
-    "after": (PolicyArch(), "workers", "auto", False),
-    "after-bf16": (PolicyArch(), "workers", "bf16", False),
-    "after-dummy": (PolicyArch(), "dummy", "auto", False),
+PATHS = {  # name: (arch, vec, precision, PointNet forward)
+    "before": (BEFORE_ARCH, "subproc", "fp32", "fill"),
+    "dup": (PolicyArch(), "workers", "auto", "dup"),
+    "after": (PolicyArch(), "workers", "auto", "winners"),
+    "after-bf16": (PolicyArch(), "workers", "bf16", "winners"),
+    "after-dummy": (PolicyArch(), "dummy", "auto", "winners"),
 }
 _new_forward = pointnet.PointNet.forward
 
@@ -60,8 +64,20 @@ def _fill_masked_forward(self: pointnet.PointNet, points: torch.Tensor) -> torch
     return self.project(torch.where(valid.any(dim=1, keepdim=True), pooled, torch.zeros_like(pooled)))
 
 
-def _use_legacy(legacy: bool) -> None:
-    pointnet.PointNet.forward = _fill_masked_forward if legacy else _new_forward
+def _dup_full_forward(self: pointnet.PointNet, points: torch.Tensor) -> torch.Tensor:
+    """The first round's forward: missing points duplicated, autograd through every point."""
+    valid = points.abs().sum(dim=-1) > 0
+    first = valid.to(torch.uint8).argmax(dim=1)
+    anchor = points[torch.arange(points.shape[0]), first].unsqueeze(1)
+    pooled = self.point_mlp(torch.where(valid.unsqueeze(-1), points, anchor)).amax(dim=1)
+    return self.project(torch.where(valid.any(dim=1, keepdim=True), pooled, torch.zeros_like(pooled)))
+
+
+FORWARDS = {"fill": _fill_masked_forward, "dup": _dup_full_forward, "winners": _new_forward}
+
+
+def _use_forward(kind: str) -> None:
+    pointnet.PointNet.forward = FORWARDS[kind]
 
 
 class _Clock(BaseCallback):
@@ -90,8 +106,8 @@ class _Clock(BaseCallback):
 
 
 def bench_training(name: str, rollouts: int, threads: int) -> dict:
-    arch, vec, precision, legacy = PATHS[name]
-    _use_legacy(legacy)
+    arch, vec, precision, forward = PATHS[name]
+    _use_forward(forward)
     torch.set_num_threads(threads)
     cfg = PPOConfig(target_kl=None, policy=arch)
     venv = make_vec_env(ENV_ID, "full", cfg.n_envs, vec=vec)
@@ -102,18 +118,18 @@ def bench_training(name: str, rollouts: int, threads: int) -> dict:
         model.learn(total_timesteps=steps, callback=clock)
     finally:
         venv.close()
-        _use_legacy(False)
+        _use_forward("winners")
     collect, update = sum(clock.collect), sum(clock.update)
     return {"path": name, "vec": vec, "precision": model.policy.features_extractor.precision, "steps": steps,
             "collect_s": collect, "update_s": update, "sps": steps / (collect + update)}
 
 
-def bench_update(arch: PolicyArch, precision: str, legacy: bool, threads: int, reps: int) -> float:
+def bench_update(arch: PolicyArch, precision: str, forward: str, threads: int, reps: int) -> float:
     """Seconds per minibatch step (forward, backward, Adam) on a fixed 768-sample minibatch of cube_rotation
     shaped observations (16-D action), with ~10 % missing points."""
     from vibeact.policy.ppo import build_policy
 
-    _use_legacy(legacy)
+    _use_forward(forward)
     torch.set_num_threads(threads)
     torch.manual_seed(0)
     policy = build_policy(16, 12, arch)
@@ -135,13 +151,13 @@ def bench_update(arch: PolicyArch, precision: str, legacy: bool, threads: int, r
             opt.step()
             times.append(time.perf_counter() - t0)
     finally:
-        _use_legacy(False)
+        _use_forward("winners")
     return float(np.median(times[1:]))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--paths", default="before,after,after-bf16")
+    ap.add_argument("--paths", default="before,dup,after")
     ap.add_argument("--rollouts", type=int, default=1, help="rollouts (3,072 steps each) per path")
     ap.add_argument("--threads", type=int, default=2, help="torch threads in the learner for the training rows")
     ap.add_argument("--update_reps", type=int, default=5, help="minibatch steps timed per update row (0: skip)")
@@ -155,11 +171,13 @@ def main() -> None:
         print(f"\nupdate only: one 768-sample minibatch (forward + backward + Adam), median of {args.update_reps}")
         print(f"{'network':<28} {'precision':>9} {'threads':>7} {'ms':>9} {'speed-up':>9}")
         base = None
-        before = ("before (128→160, fill mask)", BEFORE_ARCH, True)
-        after = ("after (64→256, dup mask)", PolicyArch(), False)
-        for (label, arch, legacy), precision, threads in ((before, "fp32", 1), (before, "fp32", 2), (after, "fp32", 1),
-                                                          (after, "fp32", 2), (after, "bf16", 1)):
-            s = bench_update(arch, precision, legacy, threads, args.update_reps)
+        before = ("before (128→160, fill mask)", BEFORE_ARCH, "fill")
+        dup = ("dup (64→256, dup mask)", PolicyArch(), "dup")
+        after = ("after (dup + winners)", PolicyArch(), "winners")
+        rows = [(before, "fp32", 1), (before, "fp32", 2), (dup, "fp32", 1), (dup, "fp32", 2), (after, "fp32", 1),
+                (after, "fp32", 2), (after, "bf16", 1)]
+        for (label, arch, forward), precision, threads in rows:
+            s = bench_update(arch, precision, forward, threads, args.update_reps)
             base = base or s
             print(f"{label:<28} {precision:>9} {threads:>7} {s * 1e3:9.1f} {base / s:8.2f}x", flush=True)
     if args.no_training:

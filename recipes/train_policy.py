@@ -49,6 +49,8 @@ class TrainPolicyConfig(PPOConfig):
     device: str = "auto"
     #: auto (bf16 where the device computes it natively, else fp32) | fp32 | bf16
     precision: str = "auto"
+    #: torch threads in the learner (0: torch's default, one per core); on a loaded CPU 1 is faster
+    torch_threads: int = 0
     #: default outputs/policies/<task>/<tactile>/seed<k>
     output_dir: str | None = None
     #: evaluate every this many env steps (0: only at the end)
@@ -71,6 +73,8 @@ def train(cfg: TrainPolicyConfig, callbacks: Sequence[BaseCallback] = ()) -> Per
     if cfg.tactile not in TACTILE_VARIANTS:
         raise ValueError(f"--tactile={cfg.tactile!r} is not a variant; expected one of {list(TACTILE_VARIANTS)}")
     gym_id = cfg.env_id or env_id(cfg.task)
+    if cfg.torch_threads > 0:
+        torch.set_num_threads(cfg.torch_threads)
     out = Path(cfg.output_dir or f"outputs/policies/{cfg.task}/{cfg.tactile}/seed{cfg.seed}")
     out.mkdir(parents=True, exist_ok=True)
     device = "cuda" if cfg.device == "auto" and torch.cuda.is_available() else ("cpu" if cfg.device == "auto" else

@@ -299,6 +299,34 @@ def test_pointnet_masked_max_equals_a_per_cloud_max_over_valid_points():
             torch.testing.assert_close(got[b], net.project(pooled), rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("chunk", [1, 40, 10_000])
+def test_pointnet_gradients_equal_a_full_backward_through_every_point(monkeypatch, chunk):
+    # The reference: every point through the MLP with autograd, missing points dropped per cloud, a plain max.
+    from vibeact.policy import pointnet
+
+    monkeypatch.setattr(pointnet, "CHUNK_POINTS", chunk)  # 1: a cloud per chunk; 40: two clouds; all at once
+    torch.manual_seed(2)
+    net = PointNet((8, 16), 12, torch.nn.ELU)
+    pts = torch.randn(6, 20, 3)
+    pts[0, :7] = 0.0
+    pts[1, ::2] = 0.0
+    pts[2] = 0.0
+    weights = torch.randn(6, 12)
+
+    (net(pts) * weights).sum().backward()
+    got = {n: p.grad.clone() for n, p in net.named_parameters()}
+    net.zero_grad()
+    outs = []
+    for b in range(6):
+        keep = pts[b].abs().sum(-1) > 0
+        pooled = net.point_mlp(pts[b, keep]).max(dim=0).values if keep.any() else torch.zeros(16)
+        outs.append(net.project(pooled))
+    (torch.stack(outs) * weights).sum().backward()
+    for n, p in net.named_parameters():
+        torch.testing.assert_close(got[n], p.grad, rtol=1e-5, atol=1e-6, msg=n)
+    assert got["point_mlp.0.weight"].abs().sum() > 0  # the per-point layers did receive gradient
+
+
 def test_precision_auto_is_bf16_only_where_the_cpu_has_native_bf16(tmp_path, monkeypatch):
     from vibeact.policy import precision as prec
 

@@ -14,6 +14,10 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+#: points per chunk of the autograd-free passes (2048 points × 64 channels × 4 B = 512 KiB per activation,
+#: about a core's L2; measured against unchunked in docs/results.md, "PPO throughput")
+CHUNK_POINTS = 2048
+
 
 class PointNet(nn.Module):
     """Per-point MLP ``3 → point_dims…`` with activations, masked max-pool over points, then a linear
@@ -55,6 +59,24 @@ class PointNet(nn.Module):
         first = valid.to(torch.uint8).argmax(dim=1)  # (B,): index of the first valid point (0 if none)
         anchor = points[torch.arange(points.shape[0], device=points.device), first].unsqueeze(1)  # (B, 1, 3)
         points = torch.where(valid.unsqueeze(-1), points, anchor)
-        pooled = self.point_mlp(points).amax(dim=1)  # (B, C)
+        if torch.is_grad_enabled() and any(p.requires_grad for p in self.point_mlp.parameters()):
+            # The max routes each channel's gradient to one point: points that win no channel get exactly zero
+            # gradient through the whole MLP. So the MLP runs over every point without autograd (in cache-sized
+            # chunks) to find the winners, and once more with autograd over the winners only (C per cloud
+            # instead of N): the same pooled values and the same gradients at a fraction of the cost.
+            with torch.no_grad():
+                winners = self._chunked(points, argmax=True)  # (B, C)
+            picked = torch.gather(points, 1, winners.unsqueeze(-1).expand(-1, -1, points.shape[-1]))
+            pooled = self.point_mlp(picked).amax(dim=1)
+        else:
+            pooled = self._chunked(points, argmax=False)  # (B, C)
         pooled = torch.where(valid.any(dim=1, keepdim=True), pooled, torch.zeros_like(pooled))
         return self.project(pooled)
+
+    def _chunked(self, points: torch.Tensor, argmax: bool) -> torch.Tensor:
+        """Max (or argmax) over points of the per-point MLP, ``CHUNK_POINTS`` points at a time: the (B, N, C)
+        activations of a whole minibatch do not fit in cache, a chunk's do."""
+        step = max(1, CHUNK_POINTS // max(points.shape[1], 1))
+        out = [self.point_mlp(points[i:i + step]).argmax(dim=1) if argmax else
+               self.point_mlp(points[i:i + step]).amax(dim=1) for i in range(0, points.shape[0], step)]
+        return out[0] if len(out) == 1 else torch.cat(out)
