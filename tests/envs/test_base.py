@@ -169,3 +169,42 @@ def test_shared_action_penalties_every_step():
     assert r == pytest.approx(sum(info["reward_terms"].values()))
     env.reset(seed=1)  # the previous action starts at zero again
     assert env.step(a)[4]["reward_terms"]["action_smoothness"] == pytest.approx(-0.02)
+
+
+#: Task → the nominal friction μ0 of its object (docs/tasks.md: the fingertips' 1.0 for the cube, the box, the
+#: can and the nut; the peg's inflated 1.3 from its asset).
+NOMINAL_FRICTION = {"cube_rotation": 1.0, "peg_in_hole": 1.3, "hex_nut_fingers": 1.0, "cracker_climb": 1.0,
+                    "peg_climb": 1.0}
+
+
+@pytest.mark.parametrize("task", list(NOMINAL_FRICTION))
+def test_the_friction_draw_is_the_friction_of_the_finger_contacts(task):
+    """Table S.3's object friction reaches the grip: after a reset with the band pinned to one scale s, every
+    fingertip–object contact has sliding friction s·μ0 (MuJoCo would otherwise take the pair's larger friction,
+    the fingertips' 1.0) and keeps the fingertips' torsional friction (condim 4)."""
+    import dataclasses
+    import importlib
+
+    from vibeact.envs import TASKS
+
+    module, cls = TASKS[task][1].split(":")
+    env = getattr(importlib.import_module(module), cls)(tactile="none")
+    name = env.objects[0].name
+    geoms = set(env.scene.objects[name].geom_ids.tolist())
+    tips = {int(g) for ids in env.scene.fingertip_geoms.values() for g in ids}
+    lo, hi = env.dr.friction_scale  # two scales inside the task's band (peg-in-hole's is narrower)
+    for seed, s in [(0, lo + 0.1 * (hi - lo)), (1, hi - 0.1 * (hi - lo))]:
+        env.dr = dataclasses.replace(env.dr, friction_scale=(s, s))
+        env.reset(seed=seed)
+        rows = []
+        for i in range(env.data.ncon):
+            c = env.data.contact[i]
+            g = {int(c.geom1), int(c.geom2)}
+            tip = g & tips
+            if tip and g & geoms:
+                rows.append((float(c.friction[0]), float(c.friction[1]), int(c.dim)))
+        assert len(rows) >= 2, f"{task}: the pre-grasp should leave fingertips on the {name}"
+        for slide1, slide2, dim in rows:
+            assert slide1 == pytest.approx(s * NOMINAL_FRICTION[task], rel=1e-9)
+            assert slide2 == pytest.approx(s * NOMINAL_FRICTION[task], rel=1e-9)
+            assert dim == 4

@@ -44,6 +44,27 @@ def test_pregrasp_holds_the_object_off_the_table_on_ten_seeds(env):
     assert max(abs(dx), abs(dy)) <= 0.015 and abs(yaw) <= np.deg2rad(10.0)
 
 
+def _held_after_pregrasp(e: climb.ClimbEnv) -> bool:
+    """The pre-grasp's held state: ≥ 2 fingertips on the object, its bottom ≥ 10 cm above the table (the lift is
+    20 cm: a dragged or fallen object is below that)."""
+    return bool(e.object_contacts().sum() >= 2 and e.object_z() - e.obj.half[2] - TABLE_TOP_Z >= 0.10)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mass_scale", [0.7, 1.0, 1.3])
+@pytest.mark.parametrize("task", ["cracker_climb", "peg_climb"])
+def test_pregrasp_holds_on_nine_of_ten_seeds_at_every_mass(task, mass_scale):
+    """The scripted side grasp and lift, run afresh for each seed (its own object xy/yaw draw), holds the object
+    at the nominal mass (what every env's first reset runs) and at the ends of Table S.3's mass band."""
+    e = climb.ENVS[task](tactile="none")
+    held = 0
+    for seed in range(10):
+        e.pregrasp_rng = np.random.default_rng(seed)
+        e.pregrasp(mass_scale)
+        held += _held_after_pregrasp(e)
+    assert held >= 9
+
+
 def test_climb_progress_of_one_centimetre_pays_five(env):
     env.reset(seed=1)
     env._reward(np.zeros(env.action_dim))  # settle the bookkeeping on the start state
@@ -68,7 +89,7 @@ def test_success_and_drop_fire_once(env):
     cfg = env.config
     assert cfg.success_dz == {"cracker_climb": 0.12, "peg_climb": 0.10}[env.task]
     assert env.object_contacts().sum() >= 2
-    env.z0 = env.object_z() - cfg.success_dz  # constructed: the object has climbed exactly the success height
+    env.z0 = env.object_z() - cfg.success_dz - 1e-9  # constructed: the object has climbed the success height
     terms = env._reward(np.zeros(env.action_dim))[1]
     assert terms["success"] == 100.0 and env._success()
     assert env._reward(np.zeros(env.action_dim))[1]["success"] == 0.0
@@ -123,12 +144,16 @@ def _gait() -> list[np.ndarray]:
 
 
 def test_scripted_finger_walk_beats_random(env):
-    def run(next_action) -> float:
-        env.reset(seed=4)
-        return sum(env.step(next_action(t))[1] for t in range(150))
+    # over four seeds with all of Table S.3 (the walk is open loop and can drop the object when a finger lets go;
+    # a uniform random policy drops it in most episodes now that the friction draw reaches the grip)
+    def run(seed: int, next_action) -> tuple[float, bool]:
+        env.reset(seed=seed)
+        total = sum(env.step(next_action(t))[1] for t in range(150))
+        return total, env._dropped()
 
     gait = _gait()
     rng = np.random.default_rng(0)
-    walked = run(lambda t: gait[t % len(gait)])
-    assert not env._dropped()
-    assert walked > run(lambda t: rng.uniform(-1, 1, env.action_dim))
+    walked = [run(seed, lambda t: gait[t % len(gait)]) for seed in range(4)]
+    random = [run(seed, lambda t: rng.uniform(-1, 1, env.action_dim)) for seed in range(4)]
+    assert np.mean([r for r, _ in walked]) > np.mean([r for r, _ in random])
+    assert sum(d for _, d in walked) < sum(d for _, d in random)

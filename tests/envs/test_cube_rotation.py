@@ -129,7 +129,7 @@ def test_dr_in_range(env):
     for seed in range(6):
         env.reset(seed=seed)
         coms.append(env.model.body_ipos[h.body_id] - env._cube_ipos)
-        frictions.append(env.model.geom_friction[h.geom_ids[0], 0] / 0.6)  # cube.xml: μ0 = 0.6
+        frictions.append(env.model.geom_friction[h.geom_ids[0], 0] / 1.0)  # docs/tasks.md: μ0 = 1.0
         masses.append(env.model.body_mass[h.body_id] / 0.1)  # cube.xml: 0.1 kg
         assert env.tips_on_cube().sum() >= 2 and not env._dropped()
     coms, frictions, masses = np.array(coms), np.array(frictions), np.array(masses)

@@ -76,8 +76,6 @@ def test_tactile_history_restarts_with_every_episode(variant):
             assert not e[:, 3].any() or contact[:, 3].any()
 
 
-@pytest.mark.xfail(strict=True, reason="the pre-grasp snapshot is taken under the first episode's mass draw: at "
-                   "exactly nominal masses the scripted Can-Climb grasp misses (docs/tasks.md, open in issue 11)")
 def test_nothing_carries_over_from_earlier_episodes():
     """The episode of seed 5 is the same on a fresh env and on one that ran (and cut short) other episodes."""
     used = StartsInContact(tactile="dense+smoother", episode_steps=20)

@@ -23,7 +23,8 @@ Observation (``spaces.Dict``)
 
 Domain randomisation (per episode, :class:`Randomization`)
 ----------------------------------------------------------
-Object friction (every geom of the task's objects), object mass (baked into a model recompiled from the
+Object friction (every geom of the task's objects; the objects have contact priority, so the draw is the friction
+of their contacts, the fingertips' included), object mass (baked into a model recompiled from the
 MjSpec each episode, so every derived quantity follows), the task's pose randomisation (:meth:`RigEnv._randomize`),
 hand servo noise (Gaussian on every hand ctrl setpoint, every action, clipped to the joint limits), and the
 camera's extrinsics jitter, depth noise, pixel dropout and lateral jitter: the paper's Table S.3, in one place
@@ -36,8 +37,8 @@ Tasks
 -----
 A task subclass sets its objects, its task origin, camera and action size (and ``object_mass`` for pinned
 fixtures) and ``config_class`` (its config dataclass), may edit the scene once (:meth:`_edit_spec`), and
-implements :meth:`_pregrasp` (the scripted pre-grasp, run once per env instance: later resets restore its
-snapshot), :meth:`_targets` (action → 23 joint targets), :meth:`_reward`, :meth:`_success` and :meth:`_dropped`.
+implements :meth:`_pregrasp` (the scripted pre-grasp, run once per env instance at the nominal masses: later
+resets restore its snapshot), :meth:`_targets` (action → 23 joint targets), :meth:`_reward`, :meth:`_success` and :meth:`_dropped`.
 """
 
 from __future__ import annotations
@@ -68,6 +69,20 @@ HAND_DELTA = 1.0 / 24.0
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 #: Authored grasps of the tasks: ``assets/grasps/<task>.json``.
 GRASPS_DIR = ASSETS_DIR / "grasps"
+#: Contact priority of every task object's geoms. MuJoCo gives a contact the larger friction of its two geoms
+#: unless one has the higher priority; the fingertips are 1.0, so without it a friction draw below 1.0 would
+#: never reach the grip. With it, every contact of an object (fingers, palm, table) takes the object's drawn
+#: friction and its condim. Fixtures that keep their own friction against an object (the peg's bore, the
+#: bolt's shaft and the nut's collar) are one above (:data:`FIXTURE_PRIORITY`).
+OBJECT_PRIORITY = 1
+FIXTURE_PRIORITY = 2
+#: condim of the task objects' geoms: the fingertips' 4 (torsional friction), which an object's own 3 would
+#: otherwise replace in a fingertip contact once the object has the priority.
+OBJECT_CONDIM = 4
+#: The fingertips' sliding friction (``assets/leap_right.xml``): the nominal μ0 of the cube, the box, the can and
+#: the nut (ours: the paper gives no value; it is the grip every task was authored with, when the pair's larger
+#: friction, the tips', decided it).
+GRIP_FRICTION = 1.0
 
 
 def load_grasp(path: str | Path, shapes: Mapping[str, tuple[int, ...]], task: str) -> dict:
@@ -159,6 +174,9 @@ class RigEnv(gym.Env):
     #: Object name → total mass [kg] replacing the asset's (fixtures pinned by their weight, task-specific masses);
     #: the per-episode mass randomisation scales from it.
     object_mass: dict[str, float] = {}
+    #: Object name → nominal sliding friction μ0 replacing the asset's (Table S.3's "per-task nominal μ0"); the
+    #: per-episode friction draw scales from it.
+    object_friction: dict[str, float] = {}
 
     #: The task's config class (its :meth:`default_config` is ``config_class()``).
     config_class: type[TaskConfig] = TaskConfig
@@ -192,6 +210,7 @@ class RigEnv(gym.Env):
         for name, total in self.object_mass.items():
             scale = total / sum(self._nominal_mass[name])
             self._nominal_mass[name] = [m * scale for m in self._nominal_mass[name]]
+        self._prioritize_objects()
         self._edit_spec()
         self._compile(mass_scale=1.0)
         self.cam = DepthCamera(cam, np.asarray(self.task_origin), self.dr.camera)
@@ -206,6 +225,8 @@ class RigEnv(gym.Env):
         self.observation_space = spaces.Dict(obs)
         self.action_space = spaces.Box(-1.0, 1.0, (self.action_dim,), np.float32)
         self._snapshot: Snapshot | None = None
+        #: The pre-grasp's generator (a child of the first reset's; :meth:`reset`).
+        self.pregrasp_rng = np.random.default_rng()
         self._cloud: np.ndarray | None = None
         self.targets = self.scene.home_q.copy()
         self.t = 0
@@ -221,6 +242,16 @@ class RigEnv(gym.Env):
         return cls.config_class()
 
     # ── model ──
+    def _prioritize_objects(self) -> None:
+        """Give the objects' geoms the contact priority, the fingertips' condim and the task's nominal μ0, so
+        their friction draws are the friction of their contacts (:data:`OBJECT_PRIORITY`)."""
+        for name, geoms in self._object_geoms.items():
+            for g in geoms:
+                g.priority = max(int(g.priority), OBJECT_PRIORITY)
+                g.condim = max(int(g.condim), OBJECT_CONDIM)
+                if name in self.object_friction:
+                    g.friction = [self.object_friction[name], *list(g.friction)[1:]]
+
     def _compile(self, mass_scale: float) -> None:
         if getattr(self, "_mass_scale", None) == mass_scale:
             return  # the same masses: the compiled model stands (no mass randomisation, or a repeated draw)
@@ -348,6 +379,17 @@ class RigEnv(gym.Env):
         self.targets = snap.targets.copy()
         mujoco.mj_forward(self.model, self.data)
 
+    def pregrasp(self, mass_scale: float = 1.0) -> None:
+        """Run the task's scripted pre-grasp from the home pose on a fresh state, under the objects' nominal
+        masses × ``mass_scale`` (the first reset runs it at 1.0 and snapshots the result; other scales check the
+        procedure's robustness). Its draws come from :attr:`pregrasp_rng`."""
+        self._compile(mass_scale=mass_scale)
+        mujoco.mj_resetData(self.model, self.data)
+        self.place_rig(self.scene.home_q)
+        self.apply_targets(self.scene.home_q)
+        mujoco.mj_forward(self.model, self.data)
+        self._pregrasp()
+
     # ── gymnasium API ──
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -355,14 +397,10 @@ class RigEnv(gym.Env):
         dr = self.dr
         mass_scale = float(rng.uniform(*dr.mass_scale))
         if self._snapshot is None:
-            # the pre-grasp runs under the first episode's mass draw: at exactly the nominal masses the scripted
-            # Can-Climb grasp misses the can (docs/tasks.md); so a fresh and a used env can differ for one seed
-            self._compile(mass_scale=mass_scale)
-            mujoco.mj_resetData(self.model, self.data)
-            self.place_rig(self.scene.home_q)
-            self.apply_targets(self.scene.home_q)
-            mujoco.mj_forward(self.model, self.data)
-            self._pregrasp()
+            # once per env, at the nominal masses and with its own child generator (it draws nothing from the
+            # episode's stream), so an episode is the same whether or not this env ran episodes before
+            self.pregrasp_rng = rng.spawn(1)[0]
+            self.pregrasp()
             self._snapshot = self.snapshot()
         self._compile(mass_scale=mass_scale)
         self.restore(self._snapshot)

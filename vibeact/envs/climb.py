@@ -35,7 +35,7 @@ import numpy as np
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
-from vibeact.envs.base import HAND_DELTA, RigEnv, TaskConfig
+from vibeact.envs.base import GRIP_FRICTION, HAND_DELTA, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
 from vibeact.envs.ik import PALM_SITE, MinkArm
 
@@ -199,7 +199,7 @@ class ClimbEnv(RigEnv):
 
     def _pregrasp(self) -> None:
         g, cfg, dr = self.grasp, self.config, self.dr
-        rng = self.np_random
+        rng = self.pregrasp_rng
         # the object's pose, drawn once (Table S.3: ±1.5 cm xy, ±10° yaw, climbs)
         dxy = rng.uniform(-dr.object_xy, dr.object_xy, 2) if dr.object_xy > 0 else np.zeros(2)
         yaw = float(rng.uniform(-dr.object_yaw, dr.object_yaw)) if dr.object_yaw > 0 else 0.0
@@ -209,9 +209,9 @@ class ClimbEnv(RigEnv):
         pose[3:] = _quat_mul(_axis_angle([0, 0, 1], yaw), pose[3:])
         self.set_object_pose(self.obj.name, pose)
         mujoco.mj_forward(self.model, self.data)
-        self.hold(self.targets, 10)  # 1 home settle; the thumb tucked (open, it hangs below the table top)
-        t = self.targets.copy()
-        t[_HAND][12:] = g["hand_touch"][12:]
+        self.hold(self.targets, 10)  # 1 home settle; the thumb tucked (open, it hangs below the table top) at
+        t = self.targets.copy()  # its pre-close pose, clear of the object in the drive-in
+        t[_HAND][12:] = g["hand_preclose"][12:]
         self.move(t, 8)
         self._move_arm(g["standoff"], 6)  # 2 standoff at the safe height
         self.hold(self.targets, 10)
@@ -239,14 +239,18 @@ class ClimbEnv(RigEnv):
 
     def _force_close(self, touch: np.ndarray, press: np.ndarray, force: float, periods: int) -> None:
         """Each finger moves from the touch pose toward the press pose until its normal force on the object
-        reaches ``force`` (then it holds), at most ``periods`` control periods."""
+        reaches ``force`` (then it holds), at most ``periods`` control periods. A finger that touches waits
+        (holds) until the thumb and another finger touch too: a light standing object tips over under one
+        unopposed fingertip long before the threshold (ours)."""
         t = self.targets.copy()
         s = np.zeros(schema.NUM_FINGERS)
         t[_HAND] = touch
         self.move(t, 6)
         for _ in range(periods):
             f = self.object_forces()
-            grow = f < force
+            on = f > 0.0
+            opposed = on[3] and on[:3].any()
+            grow = (f < force) if opposed else ~on
             if not grow.any():
                 break
             s[grow] = np.minimum(s[grow] + 1.0 / periods * 2.0, 1.0)
@@ -326,6 +330,7 @@ class CrackerClimbEnv(ClimbEnv):
     task = "cracker_climb"
     obj = CRACKER
     objects = (ObjectPlacement(CRACKER.name, (*OBJECT_XY, TABLE_TOP_Z + CRACKER.half[2], 1.0, 0.0, 0.0, 0.0)),)
+    object_friction = {CRACKER.name: GRIP_FRICTION}
     task_origin = (OBJECT_XY[0], OBJECT_XY[1], TABLE_TOP_Z + 0.25)
 
 
@@ -336,6 +341,7 @@ class PegClimbEnv(ClimbEnv):
     obj = CAN
     config_class = PegClimbConfig
     objects = (ObjectPlacement(CAN.name, (*OBJECT_XY, TABLE_TOP_Z + CAN.half[2], 1.0, 0.0, 0.0, 0.0)),)
+    object_friction = {CAN.name: GRIP_FRICTION}
     task_origin = (OBJECT_XY[0], OBJECT_XY[1], TABLE_TOP_Z + 0.25)
 
 

@@ -24,7 +24,7 @@ import numpy as np
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
-from vibeact.envs.base import RigEnv, TaskConfig
+from vibeact.envs.base import GRIP_FRICTION, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
 from vibeact.envs.ik import PALM_SITE
 
@@ -94,6 +94,7 @@ class CubeRotationEnv(RigEnv):
     """Turn the cube held in the upturned hand about the palm normal (16-D hand action, arm frozen)."""
 
     objects = (ObjectPlacement(CUBE, (0.45, 0.0, TABLE_TOP_Z + CUBE_HALF, 1.0, 0.0, 0.0, 0.0)),)
+    object_friction = {CUBE: GRIP_FRICTION}
     task_origin = PALM_POS
     camera = CameraConfig(pos=(0.80, 0.0, 1.22), lookat=(0.45, 0.0, PALM_POS[2] + 0.02), fovy_deg=40.0,
                           crop_min=(-0.12, -0.15, -0.07), crop_max=(0.12, 0.15, 0.12))

@@ -50,7 +50,7 @@ import numpy as np
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
-from vibeact.envs.base import HAND_DELTA, RigEnv, TaskConfig
+from vibeact.envs.base import FIXTURE_PRIORITY, GRIP_FRICTION, HAND_DELTA, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
 from vibeact.envs.ik import PALM_SITE, PalmActions, PalmIK
 
@@ -148,6 +148,7 @@ class HexNutFingersEnv(PalmActions, RigEnv):
                           crop_min=(-0.15, -0.15, -0.01), crop_max=(0.15, 0.15, 0.25))
     action_dim = 3 + schema.NUM_HAND_JOINTS
     object_mass = {"bolt": BOLT_MASS}
+    object_friction = {"nut": GRIP_FRICTION}
     palm_step = PALM_STEP
     workspace_lo, workspace_hi = WORKSPACE_LO, WORKSPACE_HI
     config_class = HexNutConfig
@@ -176,13 +177,14 @@ class HexNutFingersEnv(PalmActions, RigEnv):
         shaft.size = [SHAFT_RADIUS, half - SHAFT_RADIUS, 0.0]
         shaft.friction = [SHAFT_FRICTION, 0.005, 0.0001]
         shaft.solref = list(COLLAR_SOLREF)
-        shaft.priority = 1
+        shaft.priority = FIXTURE_PRIORITY
         for g in spec.body("nut/nut").geoms:
             g.conaffinity = int(g.conaffinity) | COLLAR_BIT
         body = spec.worldbody.add_body(name="collar", pos=(BOLT_XY[0], BOLT_XY[1], TABLE_TOP_Z + COLLAR_Z))
         body.add_geom(name="collar", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[COLLAR_RADIUS, 0.0, 0.0],
-                      contype=COLLAR_BIT, conaffinity=0, priority=1, friction=[COLLAR_FRICTION, 0.005, 0.0001],
-                      solref=list(COLLAR_SOLREF), group=3, rgba=[0.5, 0.5, 0.55, 0.0])
+                      contype=COLLAR_BIT, conaffinity=0, priority=FIXTURE_PRIORITY,
+                      friction=[COLLAR_FRICTION, 0.005, 0.0001], solref=list(COLLAR_SOLREF), group=3,
+                      rgba=[0.5, 0.5, 0.55, 0.0])
         for k, z in enumerate(HINGE_ANCHORS):
             world = (BOLT_XY[0], BOLT_XY[1], TABLE_TOP_Z + NUT_REST_Z + z)
             spec.add_equality(name=f"nut_hinge_{k}", type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_BODY,

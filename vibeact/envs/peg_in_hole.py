@@ -34,7 +34,7 @@ import numpy as np
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
-from vibeact.envs.base import HAND_DELTA, Randomization, RigEnv, TaskConfig
+from vibeact.envs.base import FIXTURE_PRIORITY, HAND_DELTA, Randomization, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
 from vibeact.envs.ik import PALM_SITE, PalmActions, PalmIK
 
@@ -154,7 +154,7 @@ class PegInHoleEnv(PalmActions, RigEnv):
         }
         for name, (pos, size) in boxes.items():
             body.add_geom(name=f"{HOLE_BODY}_{name}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
-                          rgba=(0.5, 0.5, 0.55, 1), friction=(BORE_FRICTION, 0.005, 0.0001), priority=1)
+                          rgba=(0.5, 0.5, 0.55, 1), friction=(BORE_FRICTION, 0.005, 0.0001), priority=FIXTURE_PRIORITY)
 
     # ── geometry ──
     def palm_pose(self) -> tuple[np.ndarray, np.ndarray]:

@@ -4,7 +4,10 @@ The arm waypoints of phases 2-3 come from mink (home → standoff at the safe he
 then turning to the side orientation while descending to the standoff behind the grasp pose); the hand poses
 from damped least squares of the fingertip sites onto the object's surface at the grasp pose: ``hand_touch``
 (tips on the surface), ``hand_press`` (:data:`PRESS` inside it: the force-thresholded close moves toward it) and
-``hand_preclose`` (:data:`PRECLOSE` of the way from open to the touch pose).
+``hand_preclose``: the fingers :data:`PRECLOSE` of the way from open to the touch pose, the thumb with its tip
+:data:`APPROACH` outside its touch point (the thumb holds this pose from the approach on: half of its touch
+pose in joint space swings it through the object, and at the touch pose its distal link rubs the object
+during the drive-in).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from vibeact.envs.ik import PALM_SITE, MinkArm, finger_ik
 TIP_RADIUS = 0.011
 PRESS = 0.008
 PRECLOSE = 0.5
+APPROACH = 0.015
 #: Finger → (angle about the can's axis from the palm side [deg], height above the palm site [m] or None: the
 #: finger's own height) on the cylinder; the box's are points on its ±y faces (x from its palm-side face, z).
 CAN_TIPS = {"index": (60.0, None), "middle": (60.0, None), "ring": (60.0, None), "thumb": (-70.0, 0.0)}
@@ -85,19 +89,22 @@ def author(task: str) -> dict:
     site = env._palm_site
     touch = finger_ik(env, site, _goals(env, 0.0), Q0.copy())
     press = finger_ik(env, site, _goals(env, PRESS), touch.copy())
+    preclose = PRECLOSE * touch
+    preclose[12:] = finger_ik(env, site, {"thumb": _goals(env, -APPROACH)["thumb"]}, touch.copy())[12:]
     record = {
         "task": task,
         "made_by": f"python -m vibeact.envs.authoring {task}",
         "how": ("standoff: mink waypoints home → the standoff at the safe height (home orientation); descend: "
                 "waypoints turning to SIDE_ROT (nlerp) while descending to the standoff behind the grasp; hand_touch: "
                 "fingertip sites on the object's surface at the grasp pose (damped least squares), hand_press: "
-                f"{PRESS * 1e3:.0f} mm inside it, hand_preclose: {PRECLOSE} of the way from open to hand_touch"),
+                f"{PRESS * 1e3:.0f} mm inside it, hand_preclose: the fingers {PRECLOSE} of the way from open to "
+                f"hand_touch, the thumb's tip {APPROACH * 1e3:.0f} mm outside its touch point"),
         "grasp_palm_position": grasp.tolist(),
         "ik_error": {"position_m": pos_err, "orientation_rad": rot_err},
         "standoff": path1.round(6).tolist(),
         "descend": np.stack(path2).round(6).tolist(),
         "grasp_arm": arm.tolist(),
-        "hand_preclose": (PRECLOSE * touch).tolist(),
+        "hand_preclose": preclose.tolist(),
         "hand_touch": touch.tolist(),
         "hand_press": press.tolist(),
     }
