@@ -4,9 +4,11 @@ camera (rays against an EGL depth render), and PPO wall time per 100k steps.
 
 Run ``.venv/bin/python benchmarks/envs.py`` (``--quick`` for fewer steps, ``--tasks=cube_rotation,peg_climb``,
 ``--ppo_steps=4096`` to size the PPO measurement, ``--no_ppo``). The process is pinned to one CPU and torch to one
-thread for the env rows. Each task row: ``reset`` once, then ``steps`` random actions; the bare row replays the
+thread for the env rows. Each task row: ``reset(seed=0)``, then ``steps`` random actions; the bare row replays the
 same number of ``15 x mj_step`` on a copy of the env's model and data started from the same state, with the same
-control inputs, so contacts are comparable. Overhead = env step time / bare time (goal <= 1.3).
+control inputs, so contacts are comparable; each env step is followed by its bare replay (so load on a shared
+machine hits both alike), the episode is run ``--repeats`` times and the fastest of each is kept.
+Overhead = env step time / bare time (goal <= 1.3).
 
 PPO: ``recipes``' defaults (n_steps 128, minibatch 768, 10 epochs) with ``--ppo_envs`` DummyVecEnv workers of
 ``cube_rotation`` in this process, for ``--ppo_steps`` steps; wall time extrapolated to 100k steps (rollout +
@@ -39,7 +41,7 @@ def make(task: str, **kw):
     return getattr(importlib.import_module(module), cls)(**kw)
 
 
-def bench_task(task: str, steps: int) -> dict:
+def bench_task(task: str, steps: int, repeats: int = 1) -> dict:
     env = make(task, tactile="full")
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -47,14 +49,28 @@ def bench_task(task: str, steps: int) -> dict:
     # bare physics from the same start state, with the controls the env will apply
     model, data = env.model, mujoco.MjData(env.model)
     snap = env.snapshot()
-    mujoco.mj_setState(model, data, snap.state, mujoco.mjtState.mjSTATE_INTEGRATION)
-    ctrls = []
     t_phys = t_cam = t_tac = 0.0
-    t0 = time.perf_counter()
-    for a in actions:
-        env.step(a)
-        ctrls.append(env.data.ctrl.copy())
-    t_env = time.perf_counter() - t0
+    t_envs, t_bares = [], []
+    pc = time.perf_counter
+    for _ in range(repeats):  # the same episode each time (reset(seed=0))
+        env.reset(seed=0)
+        mujoco.mj_setState(model, data, snap.state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        t_env = t_bare = 0.0
+        for a in actions:  # env step and its bare replay alternate: shared-machine load hits both alike
+            t0 = pc()
+            env.step(a)
+            t1 = pc()
+            data.ctrl[:] = env.data.ctrl
+            t2 = pc()
+            for _ in range(schema.SIM_SUBSTEPS):
+                mujoco.mj_step(model, data)
+            t3 = pc()
+            t_env += t1 - t0
+            t_bare += t3 - t2
+        t_envs.append(t_env)
+        t_bares.append(t_bare)
+    # the fastest of each: the least disturbed by other load on a shared machine
+    t_env, t_bare = min(t_envs), min(t_bares)
     # split of one more pass (instrumented, not the timed one)
     env.reset(seed=0)
     for a in actions[: steps // 2]:
@@ -70,12 +86,6 @@ def bench_task(task: str, steps: int) -> dict:
         env._read_contacts()
         env.z = env._stream.step(env.contact, env.slip_speed)
         t_tac += time.perf_counter() - s
-    t0 = time.perf_counter()
-    for c in ctrls:
-        data.ctrl[:] = c
-        for _ in range(schema.SIM_SUBSTEPS):
-            mujoco.mj_step(model, data)
-    t_bare = time.perf_counter() - t0
     half = steps // 2
     return {"task": task, "step_ms": t_env / steps * 1e3, "bare_ms": t_bare / steps * 1e3,
             "sps": steps / t_env, "ratio": t_env / t_bare, "phys_ms": t_phys / half * 1e3,
@@ -134,6 +144,8 @@ def main() -> None:
     ap.add_argument("--ppo_steps", type=int, default=3072)
     ap.add_argument("--ppo_envs", type=int, default=4)
     ap.add_argument("--no_ppo", action="store_true")
+    ap.add_argument("--repeats", type=int, default=None, help="timed passes per task; the fastest is used "
+                    "(default 5, --quick 3)")
     args = ap.parse_args()
     import torch
 
@@ -141,12 +153,14 @@ def main() -> None:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     steps = 100 if args.quick else 400
-    print(f"env steps: {steps} random actions per task, one core; 1 env step = {schema.SIM_SUBSTEPS} x mj_step")
+    repeats = args.repeats or (3 if args.quick else 5)
+    print(f"env steps: {steps} random actions per task, one core, fastest of {repeats} passes; 1 env step = "
+          f"{schema.SIM_SUBSTEPS} x mj_step")
     print(f"{'task':<16} {'env ms':>7} {'steps/s':>8} {'bare ms':>8} {'ratio':>6} | {'physics':>8} {'camera':>7} "
           f"{'tactile':>8}")
     for task in args.tasks.split(","):
         try:
-            r = bench_task(task, steps)
+            r = bench_task(task, steps, repeats)
         except (ImportError, AttributeError, FileNotFoundError) as e:
             print(f"{task:<16} unavailable: {type(e).__name__}: {e}")
             continue

@@ -38,7 +38,8 @@ Tasks
 A task subclass sets its objects, its task origin, camera and action size (and ``object_mass`` for pinned
 fixtures) and ``config_class`` (its config dataclass), may edit the scene once (:meth:`_edit_spec`), and
 implements :meth:`_pregrasp` (the scripted pre-grasp, run once per env instance at the nominal masses: later
-resets restore its snapshot), :meth:`_targets` (action → 23 joint targets), :meth:`_reward`, :meth:`_success` and :meth:`_dropped`.
+resets restore its snapshot), :meth:`_targets` (action → 23 joint targets), :meth:`_reward`, :meth:`_success`
+and :meth:`_dropped`.
 """
 
 from __future__ import annotations
@@ -478,9 +479,12 @@ class RigEnv(gym.Env):
 
     def point_cloud(self) -> np.ndarray:
         """The camera's latest frame (a new one every ``camera.every`` actions, held in between)."""
+        return self._frame_cloud().copy()
+
+    def _frame_cloud(self) -> np.ndarray:
         if self.t % self.cam.config.every == 0 or self._cloud is None:
             self._cloud = np.clip(self.cam.points(self.model, self.data, self.np_random), -1.0, 1.0)
-        return self._cloud.copy()
+        return self._cloud
 
     def render(self) -> np.ndarray | None:
         """An RGB frame (H, W, 3) uint8 of the scene (``render_mode="rgb_array"``; offscreen MuJoCo: headless
@@ -504,7 +508,7 @@ class RigEnv(gym.Env):
         super().close()
 
     def _observation(self) -> dict[str, np.ndarray]:
-        return self.obs_spec.build(self.q(), self.targets, self.z, self.point_cloud())
+        return self.obs_spec.build(self.q(), self.targets, self.z, self._frame_cloud())  # build() copies it
 
     def _info(self) -> dict:
         return {"success": bool(self._success()), "dropped": bool(self._dropped()), "tactile": self.z.copy(),

@@ -2,9 +2,10 @@
 end-effector actions and the offline grasp authoring.
 
 The tasks whose action moves the hand in Cartesian space (``peg_in_hole``, ``hex_nut_fingers``: xyz delta of
-the palm) hold the palm's orientation and solve one mink step per action on a robot-only copy of the scene
-(objects' free joints are not the IK's business), with joint limits and a weak posture task that keeps the
-redundant elbow near the pose it started from.
+the palm) hold the palm's orientation with :class:`PalmIK`: the same differential IK in numpy (one damped
+least-squares solve per iteration, mink's costs), on a robot-only copy of the scene (objects' free joints are
+not the IK's business), with joint limits and a weak posture term that keeps the redundant elbow near the pose
+it started from.
 """
 
 from __future__ import annotations
@@ -70,28 +71,83 @@ class MinkArm:
 
 
 class PalmIK:
-    """Arm joint targets that put the palm site at a position, keeping its orientation."""
+    """Arm joint targets that put the palm site at a position, keeping its orientation.
 
-    def __init__(self, rig: RigConfig | None = None, site: str = PALM_SITE, iterations: int = 2) -> None:
-        self.arm = MinkArm(site, "site", orientation_cost=0.5, rig=rig)
-        self.scene, self.model = self.arm.scene, self.arm.model
+    It runs every action, so it is the differential IK of :class:`MinkArm` (position cost 1, orientation cost
+    0.5, a weak posture term toward the pose of :meth:`reset`, Levenberg–Marquardt damping, joint limits)
+    written as one damped least-squares solve on the arm's 7 joints in numpy: mink's QP and its per-call Python
+    cost ~1.5 ms an iteration, more than the 15 physics substeps of a peg-in-hole action. Limits are applied by
+    clipping the step to 0.95 of the distance to each limit (mink's ``ConfigurationLimit`` gain), exact while no
+    limit is active, which is where these tasks' workspaces keep the arm."""
+
+    def __init__(self, rig: RigConfig | None = None, site: str = PALM_SITE, iterations: int = 2,
+                 orientation_cost: float = 0.5, posture_cost: float = 1e-3, lm_damping: float = 1e-3) -> None:
+        self.scene = build_scene(rig or RigConfig(), [])
+        self.model = self.scene.model
+        self.data = mujoco.MjData(self.model)
         self.iterations = iterations
-        self._rot: mink.SO3 | None = None
+        self._site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, site)
+        self._qadr, self._vadr = self.scene.arm_qpos_adr, self.scene.arm_dof_adr
+        jid = [int(np.flatnonzero(self.model.jnt_qposadr == a)[0]) for a in self._qadr]
+        limited = self.model.jnt_limited[jid].astype(bool)
+        self._lo = np.where(limited, self.model.jnt_range[jid, 0], -np.inf)
+        self._hi = np.where(limited, self.model.jnt_range[jid, 1], np.inf)
+        self._w2 = np.array([1.0] * 3 + [orientation_cost**2] * 3)
+        self._posture2 = posture_cost**2
+        self._lm = lm_damping
+        self._jac = np.zeros((6, self.model.nv))
+        n = schema.NUM_ARM_JOINTS
+        self._err, self._rvec = np.zeros(6), np.zeros(3)
+        self._h, self._g, self._dq = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+        self._quat = np.zeros(4)
+        self._goal_quat = np.zeros(4)
+        self._q0 = np.zeros(schema.NUM_ARM_JOINTS)
+        self._rot: np.ndarray | None = None
+
+    def _set(self, q_arm: np.ndarray) -> None:
+        self.data.qpos[self._qadr] = q_arm
+        mujoco.mj_kinematics(self.model, self.data)
 
     def reset(self, q: np.ndarray) -> np.ndarray:
         """Start from joint positions ``q`` (23,); hold the palm orientation there. Returns the palm position."""
-        pose = self.arm.start(q)
-        self._rot = pose.rotation()
-        return pose.translation().copy()
+        q = np.asarray(q, dtype=np.float64)
+        self.data.qpos[:] = self.model.qpos0
+        self.data.qpos[self.scene.hand_qpos_adr] = q[schema.NUM_ARM_JOINTS:]
+        self._q0 = q[: schema.NUM_ARM_JOINTS].copy()
+        self._set(self._q0)
+        self._rot = self.data.site_xmat[self._site].copy()
+        mujoco.mju_mat2Quat(self._goal_quat, self._rot)
+        return self.palm_position()
 
     def palm_position(self) -> np.ndarray:
-        return self.arm.pose().translation().copy()
+        return self.data.site_xpos[self._site].copy()
 
     def solve(self, target: np.ndarray, dt: float = schema.CONTROL_DT) -> np.ndarray:
-        """Arm joint positions (7,) that move the palm toward ``target`` (3,) [m], orientation held."""
+        """Arm joint positions (7,) that move the palm toward ``target`` (3,) [m], orientation held (``dt`` is
+        kept for the interface: a full-gain step does not depend on it)."""
         if self._rot is None:
             raise RuntimeError("PalmIK.solve before reset")
-        return self.arm.solve(target, self._rot, self.iterations, dt)
+        m, d, jac, err, h, g, dq = self.model, self.data, self._jac, self._err, self._h, self._g, self._dq
+        q = d.qpos[self._qadr].copy()
+        # small dense algebra through mujoco's mju_* (numpy's per-call cost is ~5-20 µs an operation here)
+        for _ in range(self.iterations):
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_jacSite(m, d, jac[:3], jac[3:], self._site)
+            j = jac[:, self._vadr]
+            err[:3] = d.site_xpos[self._site] - target
+            mujoco.mju_mat2Quat(self._quat, d.site_xmat[self._site])
+            mujoco.mju_subQuat(self._rvec, self._quat, self._goal_quat)  # rotation error in the goal frame
+            mujoco.mju_mulMatVec3(err[3:], self._rot, self._rvec)  # ... in the world, as the Jacobian
+            werr = self._w2 * err
+            mujoco.mju_sqrMatTD(h, j, self._w2)
+            h.flat[:: schema.NUM_ARM_JOINTS + 1] += self._posture2 + self._lm * float(err @ werr)
+            mujoco.mju_mulMatTVec(g, j, werr)
+            g += self._posture2 * (q - self._q0)
+            mujoco.mju_cholFactor(h, 0.0)
+            mujoco.mju_cholSolve(dq, h, -g)
+            q += np.minimum(np.maximum(dq, 0.95 * (self._lo - q)), 0.95 * (self._hi - q))
+            self._set(q)
+        return q.copy()
 
 
 class PalmActions:

@@ -13,6 +13,7 @@ and points, or a policy trained in simulation would see a different input on the
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -59,9 +60,18 @@ class ObservationSpec:
     def tactile_dim(self) -> int:
         return int(self.mask.sum())
 
-    def build(self, q: np.ndarray, targets: np.ndarray, z: np.ndarray, point_cloud: np.ndarray) -> dict:
+    @cached_property
+    def _lo2(self) -> np.ndarray:
+        return np.concatenate([self.q_lo, self.q_lo])
+
+    @cached_property
+    def _span2(self) -> np.ndarray:
         span = self.q_hi - self.q_lo
-        prop = np.concatenate([2.0 * (q - self.q_lo) / span - 1.0, 2.0 * (targets - self.q_lo) / span - 1.0])
+        return np.concatenate([span, span])
+
+    def build(self, q: np.ndarray, targets: np.ndarray, z: np.ndarray, point_cloud: np.ndarray) -> dict:
+        # every step: one pass over the 46 values (the same arithmetic per value as mapping q and targets apart)
+        prop = 2.0 * (np.concatenate((q, targets)) - self._lo2) / self._span2 - 1.0
         obs = {
             schema.OBS_PROPRIO_KEY: np.clip(prop, -1.0, 1.0).astype(np.float32),
             schema.OBS_POINT_CLOUD_KEY: np.clip(np.asarray(point_cloud, dtype=np.float32), -1.0, 1.0),
