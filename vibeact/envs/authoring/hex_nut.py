@@ -1,6 +1,6 @@
 """Authoring of ``hex_nut_fingers``' grasp (``assets/grasps/hex_nut_fingers.json``).
 
-The arm: PalmIK (mink) from the home pose to ``PALM_START``, palm facing down, above and -x of the nut. The hand:
+The arm: PalmIK from the home pose to ``PALM_START``, palm facing down, above and -x of the nut. The hand:
 damped least squares of the index / middle / ring tip sites onto points beside the nut's side flats
 (:data:`AUTHOR_TIPS`), corrected in closed loop against the settled (sagging) rig with the nut's collisions off,
 the targets :data:`AUTHOR_PRESS` further in so the snapped hand presses lightly; thumb open.
@@ -89,7 +89,7 @@ def author_grasp(path: Path = GRASP_FILE) -> dict:
     out = {
         "task": "hex_nut_fingers",
         "made_by": "python -m vibeact.envs.authoring hex_nut_fingers",
-        "how": ("arm: PalmIK (mink) from the home pose to palm_start, orientation held; hand: damped least squares of "
+        "how": ("arm: PalmIK from the home pose to palm_start, orientation held; hand: damped least squares of "
                 "the index/middle/ring tip sites to points beside the nut's side flats (tip_goals: angle about the "
                 "nut axis [deg], height above the nut centre [m], at radius_m), corrected in closed loop against the "
                 "settled rig with the nut's collisions off; arm_q/hand_q are that settled state, arm_targets the IK "

@@ -1,6 +1,6 @@
 """Authoring of ``peg_in_hole``'s grasp (``assets/grasps/peg_in_hole.json``).
 
-The arm: PalmIK (mink) from the home pose to ``PALM_START``, the home orientation held (palm down). The hand:
+The arm: PalmIK from the home pose to ``PALM_START``, the home orientation held (palm down). The hand:
 damped least squares of the fingertip sites to goal points beside the horizontal cylinder (thumb on its -x side,
 index and middle on its +x side, :data:`SQUEEZE` inside its surface), then the fingers close on the peg while
 it is held kinematically at its authored pose, then it is released and the hand settles; the settled hand
@@ -79,7 +79,7 @@ def author_grasp(path: Path = GRASP_FILE) -> dict:
     out = {
         "task": "peg_in_hole",
         "made_by": "python -m vibeact.envs.authoring peg_in_hole",
-        "how": ("arm: PalmIK (mink) from the home pose to palm_start, orientation held; hand: damped least squares of "
+        "how": ("arm: PalmIK from the home pose to palm_start, orientation held; hand: damped least squares of "
                 "the fingertip sites to fingertip_goals (palm-site frame, squeeze_m inside the horizontal cylinder); "
                 f"the fingers closed on the peg held kinematically at peg_authored, then it was released and the hand "
                 f"settled {SETTLE_PERIODS} control periods; hand_q and peg_in_palm are the settled state"),
