@@ -333,7 +333,7 @@ def test_peg_in_hole_shadow_starts_from_the_measured_palm_and_ramps():
     import mujoco
 
     mujoco.mj_kinematics(peg.model, peg.data)
-    measured_palm = peg.data.site_xpos[peg._palm_site].copy()
+    measured_palm = peg.data.site_xpos[peg.palm_site].copy()
     assert np.linalg.norm(measured_palm - sim_palm) > 0.01
     action = np.zeros(peg.action_dim)
     action[0] = 1.0  # +x at full scale

@@ -130,7 +130,7 @@ def test_reward_terms_on_constructed_states(env):
     _turn_nut(env, -0.03)  # past it: 0.03 rad of new best
     assert env._reward(np.zeros(env.action_dim))[1]["ratchet"] == pytest.approx(200.0 * rev, rel=1e-6)
     # the wrist ceiling: −50 per metre above start + 2 cm
-    env._ceiling = float(env.data.site_xpos[env._palm_site][2]) - 0.01
+    env._ceiling = float(env.data.site_xpos[env.palm_site][2]) - 0.01
     assert env._reward(np.zeros(env.action_dim))[1]["ceiling"] == pytest.approx(-0.5)
 
 

@@ -214,6 +214,8 @@ class RigEnv(gym.Env):
         self._prioritize_objects()
         self._edit_spec()
         self._compile(mass_scale=1.0)
+        self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE,
+                                            self.scene.rig.hand_prefix + "palm_site")
         self.cam = DepthCamera(cam, np.asarray(self.task_origin), self.dr.camera)
         self._stream = tactile_rep.TactileStream(STREAM_FORM[tactile], schema.CONTROL_HZ)
         self.obs_spec = ObservationSpec.for_variant(tactile, self.q_lo, self.q_hi)
@@ -284,6 +286,11 @@ class RigEnv(gym.Env):
         self.q_lo[unlimited], self.q_hi[unlimited] = -np.pi, np.pi
         self._nominal_friction = {n: model.geom_friction[h.geom_ids, 0].copy() for n, h in self.scene.objects.items()}
         self._state = np.zeros(mujoco.mj_stateSize(model, _STATE_SPEC))
+
+    @property
+    def palm_site(self) -> int:
+        """Model id of the palm site (on the palm's grasping face; its −z is the palm normal)."""
+        return self._palm_site
 
     @property
     def object_names(self) -> tuple[str, ...]:

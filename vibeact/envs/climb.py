@@ -133,7 +133,6 @@ class ClimbEnv(RigEnv):
         self.grasp = grasp if grasp is not None else load_grasp(self.task)
         super().__init__(*args, **kwargs)
         self.ik = MinkArm(PALM_SITE, "site", orientation_cost=1.0)
-        self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, PALM_SITE)
         self.wrist = np.zeros(4)  # the episode's wrist draw: yaw [rad], dx, dy, dz [m]
         self.object_offset = np.zeros(3)  # the pre-grasp's object draw: dx, dy [m], yaw [rad]
         self._book()

@@ -26,7 +26,6 @@ from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
 from vibeact.envs.base import GRIP_FRICTION, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
-from vibeact.envs.ik import PALM_SITE
 
 GRASP_PATH = base.GRASPS_DIR / "cube_rotation.json"
 CUBE = "cube"
@@ -105,7 +104,6 @@ class CubeRotationEnv(RigEnv):
     def __init__(self, *args, grasp_path: Path | None = None, **kwargs) -> None:
         self.grasp = load_grasp(grasp_path or GRASP_PATH)
         super().__init__(*args, **kwargs)
-        self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, PALM_SITE)
         self._cube_dof = self.scene.objects[CUBE].dof_adr
         self._cube_body = self.scene.objects[CUBE].body_id
         self._cube_ipos = self.model.body_ipos[self._cube_body].copy()  # nominal COM (mass scaling keeps it)

@@ -52,7 +52,7 @@ from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
 from vibeact.envs.base import FIXTURE_PRIORITY, GRIP_FRICTION, HAND_DELTA, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
-from vibeact.envs.ik import PALM_SITE, PalmActions, PalmIK
+from vibeact.envs.ik import PalmActions, PalmIK
 
 GRASP_FILE: Path = base.GRASPS_DIR / "hex_nut_fingers.json"
 
@@ -158,7 +158,6 @@ class HexNutFingersEnv(PalmActions, RigEnv):
         self.grasp = grasp or load_grasp()
         self.ik = PalmIK(iterations=IK_ITERATIONS)
         super().__init__(*args, **kwargs)
-        self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, PALM_SITE)
         self._grip = np.asarray(self.grasp["hand_targets"], dtype=np.float64)
         self._eq = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_EQUALITY, f"nut_hinge_{k}") for k in range(2)]
         self._collar = self.model.body("collar").id

@@ -36,7 +36,7 @@ from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
 from vibeact.envs.base import FIXTURE_PRIORITY, HAND_DELTA, Randomization, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
-from vibeact.envs.ik import PALM_SITE, PalmActions, PalmIK
+from vibeact.envs.ik import PalmActions, PalmIK
 
 GRASP_FILE: Path = base.GRASPS_DIR / "peg_in_hole.json"
 PEG = "cylinder_peg"
@@ -130,7 +130,6 @@ class PegInHoleEnv(PalmActions, RigEnv):
         self.ik = PalmIK()
         super().__init__(*args, **kwargs)
         self.palm_step = self.config.ramp_start
-        self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, PALM_SITE)
         self._hole = int(self.model.body(HOLE_BODY).mocapid[0])
         self._peg_rel = np.asarray(self.grasp["peg_in_palm"], dtype=np.float64)
         self._book(dropped=False)

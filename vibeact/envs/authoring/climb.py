@@ -35,7 +35,7 @@ Q0 = np.r_[[0.8, 0.0, 0.8, 0.8] * 3, [1.5, 0.3, 1.0, 0.5]]
 
 def _goals(env: ClimbEnv, inset: float) -> dict[str, np.ndarray]:
     """Fingertip-site goals in the palm-site frame, ``inset`` [m] inside the object's surface."""
-    d, site = env.data, env._palm_site
+    d, site = env.data, env.palm_site
     r, p = d.site_xmat[site].reshape(3, 3).copy(), d.site_xpos[site].copy()
     c = env.object_pose()[:3]
     out = {}
@@ -86,7 +86,7 @@ def author(task: str) -> dict:
     q[: schema.NUM_ARM_JOINTS] = arm
     env.place_rig(q)
     mujoco.mj_forward(m, d)
-    site = env._palm_site
+    site = env.palm_site
     touch = finger_ik(env, site, _goals(env, 0.0), Q0.copy())
     press = finger_ik(env, site, _goals(env, PRESS), touch.copy())
     preclose = PRECLOSE * touch

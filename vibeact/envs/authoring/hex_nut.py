@@ -56,7 +56,7 @@ def author_grasp(path: Path = GRASP_FILE) -> dict:
     nut = env.scene.objects["nut"].geom_ids
     contype, conaffinity = m.geom_contype[nut].copy(), m.geom_conaffinity[nut].copy()
     m.geom_contype[nut] = m.geom_conaffinity[nut] = 0
-    site = env._palm_site
+    site = env.palm_site
     corr = {f: np.zeros(3) for f in AUTHOR_TIPS}
     for _ in range(AUTHOR_ROUNDS):
         mujoco.mj_resetData(m, d)

@@ -45,7 +45,7 @@ def author_grasp(path: Path = GRASP_FILE) -> dict:
     q[: schema.NUM_ARM_JOINTS] = arm
     env.place_rig(q)
     mujoco.mj_forward(m, d)
-    site = env._palm_site
+    site = env.palm_site
     px, py, pz = AUTHOR_PEG[:3]
     reach = PEG_RADIUS + TIP_RADIUS - SQUEEZE
     goals = {"index": np.array([px + reach, py + TIP_SPREAD, pz]),
