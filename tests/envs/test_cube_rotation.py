@@ -189,3 +189,32 @@ def test_success_reachable():
         e._reward(np.zeros(e.action_dim))
     assert e.angle >= np.pi / 2
     assert e._success()
+
+
+def test_scripted_finger_turn_beats_holding_and_random():
+    """A scripted policy (index/middle/ring ab/adduction turned together, 0.5 of full scale: the tips push the
+    cube's sides the same way round) turns the cube the rewarded way and out-earns holding still and a uniform
+    random policy, with all of Table S.3 on (seeds 0-2, one 60-action episode each; on seeds 0-9 the turn earned
+    16-18, holding 0.1-1.3, random -34-13)."""
+    steps = 60
+    env = cr.CubeRotationEnv(tactile="full", episode_steps=steps)
+
+    def run(seed: int, policy) -> tuple[float, float]:
+        env.reset(seed=seed)
+        total = 0.0
+        for _ in range(steps):
+            _, r, _, truncated, _ = env.step(policy())
+            total += r
+        assert truncated  # exactly one episode, nothing stepped past its end
+        return total, env.angle
+
+    turn = np.zeros(16)
+    turn[[1, 5, 9]] = -0.5  # the *_rot joints of index, middle, ring
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        turned, angle = run(seed, lambda: turn)
+        held, _ = run(seed, lambda: np.zeros(16))
+        random, _ = run(seed, lambda rng=rng: rng.uniform(-1, 1, 16))
+        assert angle > 0.1
+        assert turned > held and turned > random
+    env.close()
