@@ -10,6 +10,7 @@ import pytest
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z
 from vibeact.envs import climb
+from vibeact.envs.authoring.climb_gait import FingerGait
 
 
 @pytest.fixture(scope="module", params=["cracker_climb", "peg_climb"])
@@ -111,8 +112,6 @@ def test_arm_is_frozen(env):
 
 
 def test_holding_beats_letting_go(env):
-    # (holding still is not above random here: the one-sided per-finger advance pays finger jitter along the
-    # object — docs/tasks.md; the scripted walk below is)
     def run(action: np.ndarray) -> tuple[float, bool]:
         env.reset(seed=4)
         total = sum(env.step(action)[1] for _ in range(80))
@@ -125,35 +124,26 @@ def test_holding_beats_letting_go(env):
     assert not hold_dropped and let_go_dropped and hold > let_go
 
 
-def _gait() -> list[np.ndarray]:
-    """A scripted finger walk: index/middle/ring turn together (ab/adduction: up along the held object, carrying
-    it), then one at a time open, turn back and close again."""
-    seq = []
-    for _ in range(10):
-        a = np.zeros(schema.NUM_JOINTS)
-        a[[schema.NUM_ARM_JOINTS + 4 * f + 1 for f in range(3)]] = -0.5
-        seq.append(a)
-    for f in range(3):
-        b = schema.NUM_ARM_JOINTS + 4 * f
-        for idx, val, n in (((b, b + 2), -0.6, 3), ((b + 1,), 0.5, 10), ((b, b + 2), 0.6, 4)):
-            for _ in range(n):
-                a = np.zeros(schema.NUM_JOINTS)
-                a[list(idx)] = val
-                seq.append(a)
-    return seq
-
-
-def test_scripted_finger_walk_beats_random(env):
-    # over four seeds with all of Table S.3 (the walk is open loop and can drop the object when a finger lets go;
-    # a uniform random policy drops it in most episodes now that the friction draw reaches the grip)
-    def run(seed: int, next_action) -> tuple[float, bool]:
+def test_scripted_finger_gait_out_earns_random_and_holding(env):
+    """The closed-loop carry/return gait of ``authoring/climb_gait.py`` climbs the object on every seed and, over
+    seeds 0-2 with all of Table S.3 and the paper's 400-action episode, out-earns a uniform random policy and
+    holding still (docs/tasks.md: on seeds 0-9 it out-earned both on every seed on both climbs; the can falls out
+    of a still hand within 400 actions on 9 of 10 seeds, so holding pays the drop there)."""
+    def run(seed: int, next_action) -> tuple[float, float]:
         env.reset(seed=seed)
-        total = sum(env.step(next_action(t))[1] for t in range(150))
-        return total, env._dropped()
+        z0, total, best = env.object_z(), 0.0, 0.0
+        for _ in range(env.episode_steps):
+            total += env.step(next_action())[1]
+            best = max(best, env.object_z() - z0)
+        return total, best
 
-    gait = _gait()
-    rng = np.random.default_rng(0)
-    walked = [run(seed, lambda t: gait[t % len(gait)]) for seed in range(4)]
-    random = [run(seed, lambda t: rng.uniform(-1, 1, env.action_dim)) for seed in range(4)]
-    assert np.mean([r for r, _ in walked]) > np.mean([r for r, _ in random])
-    assert sum(d for _, d in walked) < sum(d for _, d in random)
+    returns = {"gait": 0.0, "hold": 0.0, "random": 0.0}
+    for seed in range(3):
+        gait = FingerGait(env)
+        rng = np.random.default_rng(seed)
+        r, climbed = run(seed, gait.act)
+        returns["gait"] += r
+        assert climbed > 0.01  # every episode lifts the object by more than a centimetre through the hand
+        returns["hold"] += run(seed, lambda: np.zeros(env.action_dim))[0]
+        returns["random"] += run(seed, lambda rng=rng: rng.uniform(-1, 1, env.action_dim))[0]
+    assert returns["gait"] > returns["hold"] and returns["gait"] > returns["random"]
