@@ -216,6 +216,8 @@ class RigEnv(gym.Env):
         self._compile(mass_scale=1.0)
         self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE,
                                             self.scene.rig.hand_prefix + "palm_site")
+        # the fingertip sites in schema.FINGERS order, for one fancy index a step (a recompile keeps the ids)
+        self._tip_sites = np.array([self.scene.fingertip_sites[f] for f in schema.FINGERS], dtype=np.int64)
         self.cam = DepthCamera(cam, np.asarray(self.task_origin), self.dr.camera)
         self._stream = tactile_rep.TactileStream(STREAM_FORM[tactile], schema.CONTROL_HZ)
         self.obs_spec = ObservationSpec.for_variant(tactile, self.q_lo, self.q_hi)
@@ -299,8 +301,9 @@ class RigEnv(gym.Env):
     # ── physics ──
     def apply_targets(self, targets: np.ndarray, noise: np.ndarray | None = None) -> None:
         """Set the 23 joint targets (clipped to the joint ranges); ``noise`` is added to the ctrl only (clipped)."""
-        self.targets = np.clip(targets, self.q_lo, self.q_hi)
-        ctrl = self.targets if noise is None else np.clip(self.targets + noise, self.q_lo, self.q_hi)
+        # np.minimum(np.maximum(...)) is np.clip's arithmetic without its per-call overhead (every action)
+        self.targets = np.minimum(np.maximum(targets, self.q_lo), self.q_hi)
+        ctrl = self.targets if noise is None else np.minimum(np.maximum(self.targets + noise, self.q_lo), self.q_hi)
         self.data.ctrl[self._act] = ctrl
 
     def hold(self, targets: np.ndarray, actions: int) -> None:
@@ -340,7 +343,7 @@ class RigEnv(gym.Env):
 
     def tip_positions(self) -> np.ndarray:
         """(4, 3) world positions of the fingertip sites."""
-        return np.stack([self.data.site_xpos[self.scene.fingertip_sites[f]] for f in schema.FINGERS])
+        return self.data.site_xpos[self._tip_sites]
 
     def tips_touching(self, name: str | None = None) -> np.ndarray:
         """(4,) bool: which fingertips touch object ``name`` (default: the task object) now (``dist <= 0``).

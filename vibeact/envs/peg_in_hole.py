@@ -132,6 +132,8 @@ class PegInHoleEnv(PalmActions, RigEnv):
         self.palm_step = self.config.ramp_start
         self._hole = int(self.model.body(HOLE_BODY).mocapid[0])
         self._peg_rel = np.asarray(self.grasp["peg_in_palm"], dtype=np.float64)
+        #: The authored peg axis in the palm frame (constant: the drop check runs twice every action).
+        self._peg_axis_rel = _mat(self._peg_rel[3:])[:, 2]
         self._book(dropped=False)
 
     def _book(self, dropped: bool) -> None:
@@ -213,8 +215,7 @@ class PegInHoleEnv(PalmActions, RigEnv):
         pose = self.object_pose(PEG)
         dist = float(np.linalg.norm(r.T @ (pose[:3] - p) - self._peg_rel[:3]))
         axis = r.T @ _mat(pose[3:])[:, 2]
-        authored = _mat(self._peg_rel[3:])[:, 2]
-        return dist, float(np.arccos(np.clip(axis @ authored, -1.0, 1.0)))
+        return dist, float(np.arccos(np.clip(axis @ self._peg_axis_rel, -1.0, 1.0)))
 
     # ── hooks ──
     def _pregrasp(self) -> None:
