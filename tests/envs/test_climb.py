@@ -10,7 +10,7 @@ import pytest
 from vibeact import schema
 from vibeact.clone.scene import TABLE_TOP_Z
 from vibeact.envs import climb
-from vibeact.envs.authoring.climb_gait import FingerGait
+from vibeact.envs.authoring import climb_gait
 
 
 @pytest.fixture(scope="module", params=["cracker_climb", "peg_climb"])
@@ -139,7 +139,7 @@ def test_scripted_finger_gait_out_earns_random_and_holding(env):
 
     returns = {"gait": 0.0, "hold": 0.0, "random": 0.0}
     for seed in range(3):
-        gait = FingerGait(env)
+        gait = climb_gait.FingerGait(env)
         rng = np.random.default_rng(seed)
         r, climbed = run(seed, gait.act)
         returns["gait"] += r
@@ -147,3 +147,12 @@ def test_scripted_finger_gait_out_earns_random_and_holding(env):
         returns["hold"] += run(seed, lambda: np.zeros(env.action_dim))[0]
         returns["random"] += run(seed, lambda rng=rng: rng.uniform(-1, 1, env.action_dim))[0]
     assert returns["gait"] > returns["hold"] and returns["gait"] > returns["random"]
+
+
+def test_climb_gait_command_prints_the_table_and_refuses_zero_seeds(capsys):
+    assert climb_gait.main(["peg_climb", "--seeds", "1", "--steps", "5", "--baselines"]) == 0
+    out = capsys.readouterr().out
+    assert "success needs Δz >= 0.10 m" in out and "out-earns both on" in out
+    with pytest.raises(SystemExit) as e:
+        climb_gait.main(["peg_climb", "--seeds", "0"])
+    assert e.value.code == 2

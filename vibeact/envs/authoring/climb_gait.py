@@ -1,8 +1,9 @@
 """A scripted finger gait for the climbs: how far a hand-written policy gets (``docs/tasks.md``).
 
-``python -m vibeact.envs.authoring.climb_gait <task> [--seeds 10] [--steps 400] [--figure PATH]`` runs
-:class:`FingerGait` on seeds 0..n-1 with all of Table S.3 and prints, per seed, the best climb Δz, success, the
-step of a drop and the return; ``--figure`` writes a plot of Δz over the episode.
+``python -m vibeact.envs.authoring.climb_gait <task> [--seeds 10] [--steps 400] [--baselines] [--figure PATH]``
+runs :class:`FingerGait` on seeds 0..n-1 with all of Table S.3 and prints, per seed, the best climb Δz, success,
+the step of a drop and the return; ``--baselines`` adds the returns of holding still and of a uniform random
+policy on the same seeds; ``--figure`` writes a plot of Δz over the episode.
 
 The gait works in Cartesian fingertip space, so it does not care how the wrist draw turned the hand: a *carry*
 stroke moves every touching fingertip up (world +z) by ``stroke`` while it keeps pressing toward the object's axis,
@@ -107,22 +108,33 @@ class FingerGait:
         return np.clip(a, -1.0, 1.0)
 
 
-def trial(task: str, seeds: int = 10, steps: int = 400, **gait) -> list[dict]:
-    """One episode of :class:`FingerGait` (``gait``: its settings) per seed; per seed the Δz trace [m], best Δz,
-    success, drop step, return."""
+def episode(env: ClimbEnv, seed: int, act) -> dict:
+    """One episode from ``reset(seed)`` with ``act()`` giving each action: the Δz trace [m], best Δz, success, the
+    step of the first drop, the return."""
+    env.reset(seed=seed)
+    z0, total, drop, trace = env.object_z(), 0.0, None, []
+    for t in range(env.episode_steps):
+        _, r, _, _, info = env.step(act())
+        total += r
+        trace.append(env.object_z() - z0)
+        if info["dropped"] and drop is None:
+            drop = t
+    return {"seed": seed, "wrist_yaw_deg": float(np.rad2deg(env.wrist[0])), "best_dz": max(trace),
+            "success": bool(info["success"]), "drop_step": drop, "return": total, "dz": trace}
+
+
+def trial(task: str, seeds: int = 10, steps: int = 400, baselines: bool = False, **gait) -> list[dict]:
+    """One episode of :class:`FingerGait` (``gait``: its settings) per seed (:func:`episode`); with ``baselines``
+    each row also has ``hold`` and ``random``: the episodes of a zero action and of a uniform random one."""
     env = ENVS[task](tactile="none", episode_steps=steps)
     out = []
     for seed in range(seeds):
-        env.reset(seed=seed)
-        policy, z0, total, drop, trace = FingerGait(env, **gait), env.object_z(), 0.0, None, []
-        for t in range(steps):
-            _, r, _, _, info = env.step(policy.act())
-            total += r
-            trace.append(env.object_z() - z0)
-            if info["dropped"] and drop is None:
-                drop = t
-        out.append({"seed": seed, "wrist_yaw_deg": float(np.rad2deg(env.wrist[0])), "best_dz": max(trace),
-                    "success": bool(info["success"]), "drop_step": drop, "return": total, "dz": trace})
+        row = episode(env, seed, FingerGait(env, **gait).act)
+        if baselines:
+            rng = np.random.default_rng(seed)
+            row["hold"] = episode(env, seed, lambda: np.zeros(env.action_dim))
+            row["random"] = episode(env, seed, lambda rng=rng: rng.uniform(-1.0, 1.0, env.action_dim))
+        out.append(row)
     return out
 
 
@@ -133,20 +145,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--figure", type=Path, default=None, help="PNG of Δz over the episode, one line per seed")
+    ap.add_argument("--baselines", action="store_true",
+                    help="also run holding still and a uniform random policy on each seed and compare the returns")
     args = ap.parse_args(argv)
     if args.seeds < 1 or args.steps < 1:
         ap.error("--seeds and --steps must be at least 1")
-    rows = trial(args.task, args.seeds, args.steps)
+    rows = trial(args.task, args.seeds, args.steps, baselines=args.baselines)
     print(f"{args.task}: FingerGait, {args.steps} actions, Table S.3 on; success needs Δz >= "
           f"{ENVS[args.task].default_config().success_dz:.2f} m with >= 2 tips")
-    print(f"{'seed':>4} {'wrist°':>7} {'best dz [mm]':>12} {'success':>8} {'drop at':>8} {'return':>8}")
+    extra = f" {'hold':>8} {'random':>8}" if args.baselines else ""
+    print(f"{'seed':>4} {'wrist°':>7} {'best dz [mm]':>12} {'success':>8} {'drop at':>8} {'return':>8}{extra}")
     for r in rows:
+        extra = f" {r['hold']['return']:8.1f} {r['random']['return']:8.1f}" if args.baselines else ""
         print(f"{r['seed']:>4} {r['wrist_yaw_deg']:7.0f} {r['best_dz'] * 1e3:12.1f} {str(r['success']):>8} "
-              f"{str(r['drop_step']):>8} {r['return']:8.1f}")
+              f"{str(r['drop_step']):>8} {r['return']:8.1f}{extra}")
     best = np.array([r["best_dz"] for r in rows])
     drops = sum(r["drop_step"] is not None for r in rows)
     print(f"best dz: median {np.median(best) * 1e3:.1f} mm, max {best.max() * 1e3:.1f} mm; "
           f"{sum(r['success'] for r in rows)}/{len(rows)} successes, {drops} drops")
+    if args.baselines:
+        mean = {k: np.mean([r[k]["return"] if k != "gait" else r["return"] for r in rows])
+                for k in ("gait", "hold", "random")}
+        wins = sum(r["return"] > max(r["hold"]["return"], r["random"]["return"]) for r in rows)
+        print(f"mean return: gait {mean['gait']:.1f}, holding still {mean['hold']:.1f} "
+              f"({sum(r['hold']['drop_step'] is not None for r in rows)} drops), uniform random "
+              f"{mean['random']:.1f} ({sum(r['random']['drop_step'] is not None for r in rows)} drops); "
+              f"the gait out-earns both on {wins}/{len(rows)} seeds")
     if args.figure is not None:
         import matplotlib
 
