@@ -38,7 +38,8 @@ Tasks
 A task subclass sets its objects, its task origin, camera and action size (and ``object_mass`` for pinned
 fixtures) and ``config_class`` (its config dataclass), may edit the scene once (:meth:`_edit_spec`), and
 implements :meth:`_pregrasp` (the scripted pre-grasp, run once per env instance at the nominal masses: later
-resets restore its snapshot), :meth:`_targets` (action → 23 joint targets), :meth:`_reward`, :meth:`_success` and :meth:`_dropped`.
+resets restore its snapshot), :meth:`_targets` (action → 23 joint targets), :meth:`_reward`, :meth:`_success`
+and :meth:`_dropped`.
 """
 
 from __future__ import annotations
@@ -213,6 +214,10 @@ class RigEnv(gym.Env):
         self._prioritize_objects()
         self._edit_spec()
         self._compile(mass_scale=1.0)
+        self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE,
+                                            self.scene.rig.hand_prefix + "palm_site")
+        # the fingertip sites in schema.FINGERS order, for one fancy index a step (a recompile keeps the ids)
+        self._tip_sites = np.array([self.scene.fingertip_sites[f] for f in schema.FINGERS], dtype=np.int64)
         self.cam = DepthCamera(cam, np.asarray(self.task_origin), self.dr.camera)
         self._stream = tactile_rep.TactileStream(STREAM_FORM[tactile], schema.CONTROL_HZ)
         self.obs_spec = ObservationSpec.for_variant(tactile, self.q_lo, self.q_hi)
@@ -285,14 +290,20 @@ class RigEnv(gym.Env):
         self._state = np.zeros(mujoco.mj_stateSize(model, _STATE_SPEC))
 
     @property
+    def palm_site(self) -> int:
+        """Model id of the palm site (on the palm's grasping face; its −z is the palm normal)."""
+        return self._palm_site
+
+    @property
     def object_names(self) -> tuple[str, ...]:
         return tuple(p.name for p in self.objects)
 
     # ── physics ──
     def apply_targets(self, targets: np.ndarray, noise: np.ndarray | None = None) -> None:
         """Set the 23 joint targets (clipped to the joint ranges); ``noise`` is added to the ctrl only (clipped)."""
-        self.targets = np.clip(targets, self.q_lo, self.q_hi)
-        ctrl = self.targets if noise is None else np.clip(self.targets + noise, self.q_lo, self.q_hi)
+        # np.minimum(np.maximum(...)) is np.clip's arithmetic without its per-call overhead (every action)
+        self.targets = np.minimum(np.maximum(targets, self.q_lo), self.q_hi)
+        ctrl = self.targets if noise is None else np.minimum(np.maximum(self.targets + noise, self.q_lo), self.q_hi)
         self.data.ctrl[self._act] = ctrl
 
     def hold(self, targets: np.ndarray, actions: int) -> None:
@@ -332,7 +343,7 @@ class RigEnv(gym.Env):
 
     def tip_positions(self) -> np.ndarray:
         """(4, 3) world positions of the fingertip sites."""
-        return np.stack([self.data.site_xpos[self.scene.fingertip_sites[f]] for f in schema.FINGERS])
+        return self.data.site_xpos[self._tip_sites]
 
     def tips_touching(self, name: str | None = None) -> np.ndarray:
         """(4,) bool: which fingertips touch object ``name`` (default: the task object) now (``dist <= 0``).
@@ -478,9 +489,12 @@ class RigEnv(gym.Env):
 
     def point_cloud(self) -> np.ndarray:
         """The camera's latest frame (a new one every ``camera.every`` actions, held in between)."""
+        return self._frame_cloud().copy()
+
+    def _frame_cloud(self) -> np.ndarray:
         if self.t % self.cam.config.every == 0 or self._cloud is None:
             self._cloud = np.clip(self.cam.points(self.model, self.data, self.np_random), -1.0, 1.0)
-        return self._cloud.copy()
+        return self._cloud
 
     def render(self) -> np.ndarray | None:
         """An RGB frame (H, W, 3) uint8 of the scene (``render_mode="rgb_array"``; offscreen MuJoCo: headless
@@ -504,7 +518,7 @@ class RigEnv(gym.Env):
         super().close()
 
     def _observation(self) -> dict[str, np.ndarray]:
-        return self.obs_spec.build(self.q(), self.targets, self.z, self.point_cloud())
+        return self.obs_spec.build(self.q(), self.targets, self.z, self._frame_cloud())  # build() copies it
 
     def _info(self) -> dict:
         return {"success": bool(self._success()), "dropped": bool(self._dropped()), "tactile": self.z.copy(),

@@ -36,7 +36,7 @@ from vibeact.clone.scene import TABLE_TOP_Z, ObjectPlacement
 from vibeact.envs import base
 from vibeact.envs.base import FIXTURE_PRIORITY, HAND_DELTA, Randomization, RigEnv, TaskConfig
 from vibeact.envs.camera import CameraConfig
-from vibeact.envs.ik import PALM_SITE, PalmActions, PalmIK
+from vibeact.envs.ik import PalmActions, PalmIK
 
 GRASP_FILE: Path = base.GRASPS_DIR / "peg_in_hole.json"
 PEG = "cylinder_peg"
@@ -130,9 +130,10 @@ class PegInHoleEnv(PalmActions, RigEnv):
         self.ik = PalmIK()
         super().__init__(*args, **kwargs)
         self.palm_step = self.config.ramp_start
-        self._palm_site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, PALM_SITE)
         self._hole = int(self.model.body(HOLE_BODY).mocapid[0])
         self._peg_rel = np.asarray(self.grasp["peg_in_palm"], dtype=np.float64)
+        #: The authored peg axis in the palm frame (constant: the drop check runs twice every action).
+        self._peg_axis_rel = _mat(self._peg_rel[3:])[:, 2]
         self._book(dropped=False)
 
     def _book(self, dropped: bool) -> None:
@@ -214,8 +215,7 @@ class PegInHoleEnv(PalmActions, RigEnv):
         pose = self.object_pose(PEG)
         dist = float(np.linalg.norm(r.T @ (pose[:3] - p) - self._peg_rel[:3]))
         axis = r.T @ _mat(pose[3:])[:, 2]
-        authored = _mat(self._peg_rel[3:])[:, 2]
-        return dist, float(np.arccos(np.clip(axis @ authored, -1.0, 1.0)))
+        return dist, float(np.arccos(np.clip(axis @ self._peg_axis_rel, -1.0, 1.0)))
 
     # ── hooks ──
     def _pregrasp(self) -> None:
