@@ -4,21 +4,16 @@ Each frame puts the recorded arm and hand joint positions into ``qpos`` and thei
 Savitzky-Golay derivatives of the positions over 100 ms; see ReplayParams) into ``qvel``, every
 object at its recorded pose (free joint; a mocap track first smoothed in the palm's or the world's frame
 where it rests in one, :func:`filter_object_track`) with the velocity of its recorded motion (derivatives
-of the pose column; zero for a fixed transform), and runs ``mj_forward``. Then, for every contact between a
-fingertip geom and anything that is not the hand (or another fingertip):
+of the pose column; zero for a fixed transform), and runs ``mj_forward``. The fingertip contacts are read
+with the one contact rule of :mod:`vibeact.clone.contacts` (in contact: ``dist <= 0``; slip speed: the
+relative tangential speed at the contact point; normal force: the normal row of ``efc_force``) and
+aggregated per tip as :func:`vibeact.tactile.aggregate_contacts` says: in contact if any is, summed force,
+largest slip speed.
 
-* **in contact** — the contact exists with ``dist <= 0`` (touching or penetrating);
-* **slip speed** — the relative tangential speed at the contact point: with elliptic cones the contact's
-  two friction rows of ``efc_vel`` are the relative velocity along the contact tangents (``J v``), so the
-  speed is their norm (checked against a known sliding speed in the tests);
-* **normal force** — the normal row of ``efc_force``. A rigid kinematic replay does not prevent
-  penetration: the recorded hand may sink into an object. MuJoCo's soft contact turns that penetration into
-  a restoring force (its solref/solimp spring-damper), so the "normal force" of a replay is a penetration
-  proxy that grows with depth, not a measured force. The deepest penetration per tip is reported too;
-  contact and slip labels do not depend on the force.
-
-Several contacts on one tip aggregate as :func:`vibeact.tactile.aggregate_contacts` says: in contact if any
-is, summed force, largest slip speed.
+A rigid kinematic replay does not prevent penetration: the recorded hand may sink into an object. MuJoCo's
+soft contact turns that penetration into a restoring force (its solref/solimp spring-damper), so the
+"normal force" of a replay is a penetration proxy that grows with depth, not a measured force. The deepest
+penetration per tip is reported too; contact and slip labels do not depend on the force.
 """
 
 from __future__ import annotations
@@ -31,6 +26,7 @@ import mujoco
 import numpy as np
 
 from vibeact import schema
+from vibeact.clone.contacts import FingerContacts, FingertipContactReader
 from vibeact.clone.scene import Scene
 
 
@@ -108,6 +104,18 @@ class ReplayResult:
     slip_speed: np.ndarray  # m/s
     penetration: np.ndarray  # m, deepest penetration (>= 0)
     contacts_per_frame: np.ndarray  # (frames,) number of fingertip contacts
+
+    @classmethod
+    def of(cls, per: FingerContacts) -> ReplayResult:
+        """The replay's quantities of a per-finger reduction of fingertip contact records."""
+        return cls(contact=per.contact, normal_force=per.normal_force, slip_speed=per.slip_speed,
+                   penetration=per.depth, contacts_per_frame=per.count)
+
+    def add(self, per: FingerContacts, t: int) -> None:
+        """Write a one-state reduction into frame ``t`` (whose rows are zero)."""
+        self.contact[t], self.normal_force[t], self.slip_speed[t] = per.contact[0], per.normal_force[0], \
+            per.slip_speed[0]
+        self.penetration[t], self.contacts_per_frame[t] = per.depth[0], per.count[0]
 
     def as_columns(self) -> dict[str, np.ndarray]:
         """The raw label columns of the schema."""
@@ -297,60 +305,18 @@ def palm_poses(scene: Scene, state: np.ndarray) -> np.ndarray:
     return out
 
 
-class ContactExtractor:
-    """Per-fingertip contact quantities of the current ``mj_forward`` state of a scene."""
+class ContactExtractor(FingertipContactReader):
+    """The fingertip contact reader (:mod:`vibeact.clone.contacts`) of a scene, reduced per finger into a
+    :class:`ReplayResult` row."""
 
     def __init__(self, scene: Scene) -> None:
+        super().__init__(scene.model, scene.fingertip_geoms, scene.hand_geoms)
         self.scene = scene
-        m = scene.model
-        self.finger_of_geom = np.full(m.ngeom, -1, dtype=np.int64)
-        for f, finger in enumerate(schema.FINGERS):
-            self.finger_of_geom[np.asarray(scene.fingertip_geoms[finger], dtype=np.int64)] = f
-        is_hand = np.zeros(m.ngeom, dtype=bool)
-        is_hand[np.asarray(scene.hand_geoms, dtype=np.int64)] = True
-        # a tip touches "the world" when the other geom is outside the hand, or another finger's tip
-        self.is_hand_not_tip = (is_hand & (self.finger_of_geom < 0)).tolist()
-        self._finger = self.finger_of_geom.tolist()
-        if m.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:
-            raise ValueError("the clone needs elliptic friction cones (efc_vel rows are then tangent velocities)")
 
     def into(self, data: mujoco.MjData, out: ReplayResult, t: int) -> None:
         """Write frame ``t``'s per-finger quantities into ``out`` (rows are zero on entry)."""
-        n = data.ncon
-        if n == 0:
-            return
-        con = data.contact
-        geom = con.geom[:n].tolist()
-        finger, not_world = self._finger, self.is_hand_not_tip
-        hits = [(i, g1, g2) for i, (g1, g2) in enumerate(geom) if finger[g1] >= 0 or finger[g2] >= 0]
-        if not hits:
-            return
-        dist = con.dist[:n]
-        efc = con.efc_address[:n]
-        dim = con.dim[:n]
-        efc_vel, efc_force = data.efc_vel, data.efc_force
-        count = 0
-        for i, g1, g2 in hits:
-            if dist[i] > 0.0:
-                continue
-            for f, other in ((finger[g1], g2), (finger[g2], g1)):
-                # a tip-tip contact counts once for each of the two fingers
-                if f < 0 or not_world[other]:
-                    continue
-                adr = int(efc[i])
-                if adr >= 0:
-                    fn = float(efc_force[adr])
-                    v = float(np.hypot(efc_vel[adr + 1], efc_vel[adr + 2])) if dim[i] >= 3 else 0.0
-                else:  # geometric contact the solver does not see (e.g. excluded by gap)
-                    fn, v = 0.0, 0.0
-                out.contact[t, f] = True
-                out.normal_force[t, f] += fn
-                if v > out.slip_speed[t, f]:
-                    out.slip_speed[t, f] = v
-                if -dist[i] > out.penetration[t, f]:
-                    out.penetration[t, f] = -dist[i]
-                count += 1
-        out.contacts_per_frame[t] = count
+        if data.ncon:
+            out.add(self.read(data).per_finger(1), t)
 
 
 def replay_states(scene: Scene, state: np.ndarray, velocity: np.ndarray, object_poses: dict[str, np.ndarray],
@@ -393,16 +359,10 @@ def replay_episode(
     model = scene.model
     data = data or mujoco.MjData(model)
     extractor = extractor or ContactExtractor(scene)
-    out = ReplayResult(
-        contact=np.zeros((n, schema.NUM_FINGERS), dtype=bool),
-        normal_force=np.zeros((n, schema.NUM_FINGERS)),
-        slip_speed=np.zeros((n, schema.NUM_FINGERS)),
-        penetration=np.zeros((n, schema.NUM_FINGERS)),
-        contacts_per_frame=np.zeros(n, dtype=np.int64),
-    )
+    extractor.flush()
     for t in range(n):
         data.qpos[:] = qpos[t]
         data.qvel[:] = qvel[t]
         mujoco.mj_forward(model, data)
-        extractor.into(data, out, t)
-    return out
+        extractor.log(data, t)
+    return ReplayResult.of(extractor.flush().per_finger(n))

@@ -322,14 +322,8 @@ class RigEnv(gym.Env):
         return out
 
     def _read_contacts(self) -> None:
-        fr = self._frame
-        fr.contact[:] = False
-        fr.normal_force[:] = 0.0
-        fr.slip_speed[:] = 0.0
-        fr.penetration[:] = 0.0
-        self._extractor.into(self.data, fr, 0)
-        self.contact, self.slip_speed, self.normal_force = fr.contact[0].copy(), fr.slip_speed[0].copy(), \
-            fr.normal_force[0].copy()
+        per = self._extractor.read(self.data).per_finger(1)  # the labels' contact rule (vibeact.clone.contacts)
+        self.contact, self.slip_speed, self.normal_force = per.contact[0], per.slip_speed[0], per.normal_force[0]
 
     # ── snapshot ──
     def place_rig(self, q: np.ndarray) -> None:

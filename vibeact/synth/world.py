@@ -18,7 +18,7 @@ until something awake touches them.
 
 It steps with ``mj_step`` at 1 kHz (``timestep`` 1 ms), the position servos driven by the scripted commands
 (:meth:`vibeact.clone.scene.Scene.set_ctrl`), and after every step reads the **true** per-finger contact state
-from the dynamics, with the extraction rule of :class:`vibeact.clone.replay.ContactExtractor`: a tip is in
+from the dynamics, with the clone's one contact reader (:mod:`vibeact.clone.contacts`): a tip is in
 contact while one of its contacts with something other than its own hand has ``dist <= 0``; its normal force
 is the sum of the contacts' normal ``efc_force`` rows; its slip speed the largest norm of a contact's two
 friction rows of ``efc_vel`` (elliptic cones: the relative tangential velocity); its approach speed the
@@ -33,14 +33,13 @@ occasional dropped frames. Audio is synthesised from the per-step truth elsewher
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
 from vibeact import schema
-from vibeact.clone.replay import ContactExtractor
+from vibeact.clone.contacts import ContactRecords, FingertipContactReader
 from vibeact.clone.scene import TABLE_TOP_Z, ObjectHandle, ObjectPlacement, RigConfig, Scene, build_scene
 
 #: Physics step of the world [s] and steps per control (command) period.
@@ -313,59 +312,38 @@ class StepTruth:
 
 
 class TipTruth:
-    """Per-finger truth of a scene's current physics state, by the clone's rule
-    (:class:`vibeact.clone.replay.ContactExtractor`: contacts with ``dist <= 0`` of a fingertip with anything but
-    its own hand, summed normal force, largest slip speed) plus what the synthesizer needs: the largest closing
-    speed along a contact normal and the texture of the fastest-slipping contact's surface."""
+    """Per-finger truth of a scene's physics states, by the clone's contact rule (:mod:`vibeact.clone.contacts`:
+    contacts with ``dist <= 0`` of a fingertip with anything but its own hand, summed normal force, largest
+    slip speed) plus what the synthesizer needs: the largest closing speed along a contact normal and the
+    texture of the fastest-slipping contact's surface."""
 
     def __init__(self, scene: Scene) -> None:
-        ext = ContactExtractor(scene)
-        self.finger = ext.finger_of_geom.tolist()
-        self.not_world = ext.is_hand_not_tip
+        self.reader = FingertipContactReader.of_scene(scene)
         m = scene.model
         names = [m.geom(g).name for g in range(m.ngeom)]
-        self.texture = [FINGERTIP_TEXTURE if f >= 0 else TEXTURE_CYCLES_PER_M.get(n, DEFAULT_TEXTURE)
-                        for n, f in zip(names, self.finger, strict=True)]
+        self.texture = np.array([FINGERTIP_TEXTURE if f >= 0 else TEXTURE_CYCLES_PER_M.get(n, DEFAULT_TEXTURE)
+                                 for n, f in zip(names, self.reader.finger_of_geom.tolist(), strict=True)])
+
+    def write(self, records: ContactRecords, truth: StepTruth, offset: int, steps: int) -> None:
+        """Reduce records of states ``0 .. steps-1`` into rows ``offset ...`` of ``truth`` (clear there)."""
+        if not len(records):
+            return
+        per = records.per_finger(steps)
+        rows = slice(offset, offset + steps)
+        truth.contact[rows], truth.normal_force[rows] = per.contact, per.normal_force
+        truth.slip_speed[rows], truth.approach_speed[rows] = per.slip_speed, per.closing_speed
+        s, f = np.nonzero(per.fastest >= 0)
+        truth.texture_freq[offset + s, f] = self.texture[records.other[per.fastest[s, f]]]
 
     def read(self, data: mujoco.MjData) -> dict[int, list[float]]:
-        """finger index -> [normal force, slip speed, approach speed (may be < 0), texture] of touching tips."""
-        n = data.ncon
-        if n == 0:
+        """finger index -> [normal force, slip speed, approach speed (>= 0), texture] of touching tips."""
+        records = self.reader.read(data)
+        if not len(records):
             return {}
-        finger, not_world, texture = self.finger, self.not_world, self.texture
-        con = data.contact
-        geom = con.geom[:n].tolist()
-        hits = [(i, g1, g2) for i, (g1, g2) in enumerate(geom) if finger[g1] >= 0 or finger[g2] >= 0]
-        if not hits:
-            return {}
-        dist = con.dist[:n].tolist()
-        efc = con.efc_address[:n].tolist()
-        dim = con.dim[:n].tolist()
-        efc_vel, efc_force = data.efc_vel, data.efc_force
-        per: dict[int, list[float]] = {}
-        for i, g1, g2 in hits:
-            if dist[i] > 0.0:
-                continue
-            adr = efc[i]
-            if adr >= 0:
-                fn = float(efc_force[adr])
-                vn = -float(efc_vel[adr])
-                v = math.hypot(efc_vel[adr + 1], efc_vel[adr + 2]) if dim[i] >= 3 else 0.0
-            else:  # geometric contact the solver does not see
-                fn = vn = v = 0.0
-            for f, other in ((finger[g1], g2), (finger[g2], g1)):
-                if f < 0 or not_world[other]:
-                    continue
-                acc = per.get(f)
-                if acc is None:
-                    per[f] = [fn, v, vn, texture[other]]
-                else:
-                    acc[0] += fn
-                    if v > acc[1]:
-                        acc[1], acc[3] = v, texture[other]
-                    if vn > acc[2]:
-                        acc[2] = vn
-        return per
+        per = records.per_finger(1)
+        return {int(f): [float(per.normal_force[0, f]), float(per.slip_speed[0, f]),
+                         float(per.closing_speed[0, f]), float(self.texture[records.other[per.fastest[0, f]]])]
+                for f in np.flatnonzero(per.contact[0])}
 
 
 class World:
@@ -514,9 +492,8 @@ class World:
         hand_new = cmd[na:] + self._rng.normal(0.0, self.params.hand_target_noise, schema.NUM_HAND_JOINTS)
         ctrl = d.ctrl
         act = self.actuators
-        read_tips = self.tips.read
-        contact, force, slip = truth.contact, truth.normal_force, truth.slip_speed
-        approach, tex = truth.approach_speed, truth.texture_freq
+        log_tips = self.tips.reader.log
+        self.tips.reader.flush()
         jspeed = truth.joint_speed
         qvel, dof = self._qvel, self._dof_index
         step_fn = mujoco.mj_step
@@ -534,17 +511,13 @@ class World:
             row = offset + k
             jspeed[row] = qvel[dof]
             if d.ncon:
-                for f, (fn, v, vn, tx) in read_tips(d).items():
-                    contact[row, f] = True
-                    force[row, f] = fn
-                    slip[row, f] = v
-                    approach[row, f] = max(vn, 0.0)
-                    tex[row, f] = tx
+                log_tips(d, k)
             if steps_done >= next_rec:
                 self.steps = steps_done
                 recorder.sample(self, cmd)
                 next_rec = min(recorder.next_robot, recorder.next_mocap)
         self.steps = steps_done
+        self.tips.write(self.tips.reader.flush(), truth, offset, steps)
 
 
 # ── what the real rig's devices log ────────────────────────────────────────────────────────────────

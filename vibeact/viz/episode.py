@@ -321,23 +321,15 @@ class FingertipContacts:
 
 
 class ContactReader:
-    """Fingertip contacts of an ``mj_forward`` state with their world position and slip velocity.
-
-    The same rule as :class:`vibeact.clone.replay.ContactExtractor` (which gives the labels): a contact of a
-    fingertip geom with anything outside the hand (or another fingertip), ``dist <= 0``. The slip velocity is the
-    tangential relative velocity from the contact's two friction rows of ``efc_vel`` (elliptic cones), turned
-    into the world frame with the contact frame and signed as the fingertip's velocity relative to the other
-    geom (MuJoCo's rows are geom2 relative to geom1). Its norm is the label's slip speed of that contact.
-    """
+    """Fingertip contacts of an ``mj_forward`` state with their world position and slip velocity: the
+    labels' contact records (:class:`vibeact.clone.contacts.FingertipContactReader`; the slip velocity is the
+    fingertip's tangential velocity relative to the other geom, whose norm is the label's slip speed)."""
 
     def __init__(self, model: mujoco.MjModel, fingertip_geoms: Mapping[str, Sequence[int]],
                  hand_geoms: Sequence[int]) -> None:
-        self.finger_of_geom = np.full(model.ngeom, -1, dtype=np.int64)
-        for f, finger in enumerate(schema.FINGERS):
-            self.finger_of_geom[np.asarray(fingertip_geoms[finger], dtype=np.int64)] = f
-        is_hand = np.zeros(model.ngeom, dtype=bool)
-        is_hand[np.asarray(hand_geoms, dtype=np.int64)] = True
-        self.is_hand_not_tip = is_hand & (self.finger_of_geom < 0)
+        from vibeact.clone.contacts import FingertipContactReader
+
+        self._reader = FingertipContactReader(model, fingertip_geoms, hand_geoms)
 
     @classmethod
     def of_scene(cls, scene) -> ContactReader:
@@ -345,24 +337,10 @@ class ContactReader:
 
     def read(self, data: mujoco.MjData) -> FingertipContacts:
         out = FingertipContacts()
-        n = data.ncon
-        if n == 0:
-            return out
-        con = data.contact
-        finger, not_world = self.finger_of_geom, self.is_hand_not_tip
-        for i in range(n):
-            g1, g2 = int(con.geom1[i]), int(con.geom2[i])
-            if (finger[g1] < 0 and finger[g2] < 0) or con.dist[i] > 0.0:
-                continue
-            adr, frame = int(con.efc_address[i]), con.frame[i].reshape(3, 3)
-            v21 = np.zeros(3)
-            if adr >= 0 and con.dim[i] >= 3:
-                v21 = frame[1] * data.efc_vel[adr + 1] + frame[2] * data.efc_vel[adr + 2]
-            for f, other, sign in ((finger[g1], g2, -1.0), (finger[g2], g1, 1.0)):
-                if f < 0 or not_world[other]:
-                    continue
-                out.points[f].append(np.array(con.pos[i], dtype=np.float64))
-                out.slip[f].append(sign * v21)
+        rec = self._reader.read(data)
+        for f, point, v in zip(rec.finger.tolist(), rec.point, rec.tangential_velocity, strict=True):
+            out.points[f].append(point)
+            out.slip[f].append(v)
         return out
 
 
