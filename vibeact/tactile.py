@@ -44,16 +44,56 @@ import numpy as np
 
 from vibeact import schema
 
+#: The stream forms (how the 12-D vector is computed from contact and slip speed).
 VARIANTS = ("legacy", "dense", "dense+smoother")
+
+
+@dataclass(frozen=True)
+class TactileVariant:
+    """A policy observation variant of the tactile vector: how it is computed and what of it is observed."""
+
+    name: str
+    form: str  # the stream form of VARIANTS that computes its 12-D vector
+    observed: tuple[bool, bool, bool]  # which of the (b, m, e) slots of each finger the policy sees
+    #: whether the tactile estimator's outputs can produce it (the estimator has no contact output, so it
+    #: feeds only the legacy [b, m, e] forms; the dense variants observe an EMA of the contact flag)
+    estimable: bool
+
+    @property
+    def width(self) -> int:
+        """Number of observed tactile components (the policy's tactile input size)."""
+        return schema.NUM_FINGERS * sum(self.observed)
+
+    @property
+    def mask(self) -> np.ndarray:
+        """Boolean (12,) mask of the observed components."""
+        return np.tile(np.asarray(self.observed), schema.NUM_FINGERS)
+
+
+#: The one registry of observation variants (name -> variant); every other table of them is a view of this.
+TACTILE_VARIANT_REGISTRY: dict[str, TactileVariant] = {v.name: v for v in (
+    TactileVariant("none", "legacy", (False, False, False), estimable=True),
+    TactileVariant("onset", "legacy", (False, False, True), estimable=True),
+    TactileVariant("onset+slip", "legacy", (True, False, True), estimable=True),
+    TactileVariant("full", "legacy", (True, True, True), estimable=True),
+    TactileVariant("dense", "dense", (True, True, True), estimable=False),
+    TactileVariant("dense+smoother", "dense+smoother", (True, True, True), estimable=False),
+)}
 #: Policy observation variants → which of (b, m, e) are observed ("none" observes no tactile channel).
-OBSERVATION_VARIANTS = {
-    "none": (False, False, False),
-    "onset": (False, False, True),
-    "onset+slip": (True, False, True),
-    "full": (True, True, True),
-    "dense": (True, True, True),
-    "dense+smoother": (True, True, True),
-}
+OBSERVATION_VARIANTS = {name: v.observed for name, v in TACTILE_VARIANT_REGISTRY.items()}
+
+
+def tactile_variant(name: str) -> TactileVariant:
+    """The registry entry of an observation variant; a clear error naming the known ones otherwise."""
+    try:
+        return TACTILE_VARIANT_REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"tactile variant {name!r}: expected one of {tuple(TACTILE_VARIANT_REGISTRY)}") from None
+
+
+def estimable_variants() -> tuple[str, ...]:
+    """The variants the tactile estimator can feed."""
+    return tuple(n for n, v in TACTILE_VARIANT_REGISTRY.items() if v.estimable)
 
 
 @dataclass(frozen=True)
@@ -316,6 +356,6 @@ class SlipSmoother:
 
 def observation_mask(variant: str) -> np.ndarray:
     """Boolean (12,) mask of the tactile components a policy observation variant keeps."""
-    if variant not in OBSERVATION_VARIANTS:
+    if variant not in TACTILE_VARIANT_REGISTRY:
         raise ValueError(f"observation variant {variant!r}: expected one of {tuple(OBSERVATION_VARIANTS)}")
-    return np.tile(np.asarray(OBSERVATION_VARIANTS[variant]), schema.NUM_FINGERS)
+    return TACTILE_VARIANT_REGISTRY[variant].mask

@@ -47,9 +47,10 @@ import mujoco
 import numpy as np
 
 from vibeact import schema
+from vibeact import tactile as tactile_rep
 from vibeact.deploy.interfaces import ArmDriver, DepthCameraSource, HandDriver, MicrophoneSource
 from vibeact.deploy.safety import SafetyEvent, SafetyLayer, Watchdog
-from vibeact.envs.observation import STREAM_FORM, ObservationSpec
+from vibeact.envs.observation import ObservationSpec
 
 TACTILE_SOURCES = ("estimated", "simulated", "none")
 #: Longest time the last tactile value is held while no audio arrives [s]; then the watchdog stops the robot.
@@ -62,13 +63,14 @@ SAFE_STOP_LOCK_TIMEOUT_S = 0.5
 
 def estimated_variant_error(variant: str) -> str | None:
     """Why ``tactile_source="estimated"`` cannot feed the policy variant ``variant`` (None when it can)."""
-    if STREAM_FORM.get(variant, "legacy") == "legacy":
+    known = tactile_rep.TACTILE_VARIANT_REGISTRY.get(variant)
+    if known is None or known.estimable:
         return None
     return (f"tactile source 'estimated' cannot feed a {variant!r} policy: the dense variants observe EMAs of a "
             "contact flag that stays on through a static grasp, and the estimator has no contact output (its "
             "onset pulse e and slip presence b both fall to 0 within ~45 ms of a steady grasp, so the policy "
-            "would see the object let go). The paper's estimator feeds the legacy [b, m, e] variants ('none', "
-            "'onset', 'onset+slip', 'full'); deploy a policy trained on one of those, or use "
+            "would see the object let go). The paper's estimator feeds the legacy [b, m, e] variants "
+            f"{tactile_rep.estimable_variants()}; deploy a policy trained on one of those, or use "
             "--tactile_source=simulated / none")
 
 

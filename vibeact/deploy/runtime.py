@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vibeact import schema
+from vibeact import schema, tactile
 from vibeact.deploy.hardware import RealSenseConfig
 from vibeact.deploy.interfaces import DepthCameraSource
 from vibeact.deploy.loop import TACTILE_SOURCES, ControlLoop, EpisodeResult, estimated_variant_error
@@ -30,8 +30,8 @@ from vibeact.envs.observation import STREAM_FORM
 
 BACKENDS = ("sim", "real")
 #: Tactile observation variant of a policy from the size of its tactile input (dense variants are also 12-D:
-#: name them with ``variant=``).
-VARIANT_OF_DIM = {0: "none", 4: "onset", 8: "onset+slip", 12: "full"}
+#: name them with ``variant=``): the variants the estimator can feed, by width.
+VARIANT_OF_DIM = {v.width: n for n, v in tactile.TACTILE_VARIANT_REGISTRY.items() if v.estimable}
 
 
 @dataclass

@@ -20,8 +20,7 @@ from vibeact import schema
 from vibeact import tactile as tactile_rep
 
 #: Observation variant → the TactileStream form that computes its z.
-STREAM_FORM = {"none": "legacy", "onset": "legacy", "onset+slip": "legacy", "full": "legacy", "dense": "dense",
-               "dense+smoother": "dense+smoother"}
+STREAM_FORM = {name: v.form for name, v in tactile_rep.TACTILE_VARIANT_REGISTRY.items()}
 
 
 @dataclass

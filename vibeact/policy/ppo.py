@@ -37,7 +37,7 @@ from vibeact.policy.extractor import (
     activation_class,
 )
 from vibeact.policy.precision import resolve_device, resolve_precision
-from vibeact.tactile import OBSERVATION_VARIANTS, observation_mask
+from vibeact.tactile import TACTILE_VARIANT_REGISTRY
 
 # ── tasks and tactile variants (task ids: vibeact.envs.TASKS) ───────────────────────────────────
 #: Action dimension per task (Table S.3).
@@ -45,7 +45,7 @@ TASK_ACTION_DIMS: dict[str, int] = {
     "cracker_climb": 23, "peg_climb": 23, "peg_in_hole": 19, "cube_rotation": 16, "hex_nut_fingers": 19,
 }
 #: Tactile observation variants in the column order of the paper's table, with the tactile vector width.
-TACTILE_VARIANTS: dict[str, int] = {v: int(observation_mask(v).sum()) for v in OBSERVATION_VARIANTS}
+TACTILE_VARIANTS: dict[str, int] = {n: v.width for n, v in TACTILE_VARIANT_REGISTRY.items()}
 #: Observation sizes of the real envs (23 joint positions + 23 joint targets; 256 points).
 PROPRIO_DIM = 46
 NUM_POINTS = 256
