@@ -9,7 +9,8 @@ on one core (the process is pinned, thread pools limited to one thread):
 2. replay: :func:`vibeact.clone.replay.replay_episode` (object velocities, forward, contact extraction);
 3. ``label_dataset`` end to end with one worker (column reads, replay, tactile vector, writing the new
    dataset version);
-4. ``label_dataset`` with ``--workers 2`` on two cores (the process is unpinned for this row);
+4. ``label_dataset`` with ``--workers 2`` on two cores (the process is unpinned for this row; the workers are
+   forked from it, the parent writes the dataset while they replay);
 5. ``label_dataset`` as Ray tasks (``--ray``) on a local Ray instance of two CPUs, started before the timing
    (its start-up is printed on its own), a first job (worker processes start) and a second one (they are
    reused); ``--no-ray`` skips these rows.
@@ -134,11 +135,14 @@ def main() -> None:
         ("bare mj_forward, full simulation model", t_full, f"{t_full / t_bare:.2f}×"),
         ("replay_episode (forward + contacts)", t_replay, f"{t_replay / t_bare:.2f}× (goal ≤ 1.5×)"),
         ("label_dataset, 1 worker (end to end)", t_label1, f"{t_label1 / t_bare:.2f}×"),
-        (f"label_dataset, 2 workers on {len(_ALL_CPUS)} cores", t_label2, f"{t_label1 / t_label2:.2f}× faster than 1"),
+        (f"label_dataset, 2 workers on {len(_ALL_CPUS)} cores", t_label2,
+         f"{t_label1 / t_label2:.2f}× faster than 1 (goal ≥ 1.8×)"),
         ("label_dataset, Ray tasks on 2 CPUs, first job", t_ray_cold,
          f"{t_label2 / t_ray_cold:.2f}× the speed of 2 workers (ray.init {t_ray_start:.1f} s not counted)"),
         ("label_dataset, Ray tasks on 2 CPUs, next job", t_ray, f"{t_label2 / t_ray:.2f}× the speed of 2 workers"),
     ]
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"load average at the end: {load} (on {os.cpu_count()} CPUs; anything else running slows every row)")
     print(f"{frames} frames at {fps} Hz ({audio_s:.0f} s, {ds.num_episodes} episodes, {contact_frames} frames with "
           f"fingertip contact), model nq={model.nq} nv={model.nv} ngeom={model.ngeom}; pinned to CPU {CPU}\n")
     print("| measurement | seconds | × real time | ratio |")

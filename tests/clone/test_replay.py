@@ -232,3 +232,29 @@ def test_a_finger_moving_over_a_still_plate_slips_at_its_surface_speed(rig):
         expected = np.linalg.norm(v - np.dot(v, n) * n)
         assert expected > 0.01
         assert res.slip_speed[t, 0] == pytest.approx(expected, rel=0.05), t
+
+
+def test_warm_started_solves_keep_the_labels_and_episodes_independent(rig):
+    """Warm-starting each frame's constraint solve from the previous frame leaves contact and slip as they
+    are (they do not come from the solver) and the normal force within the solver's tolerance; an episode
+    replayed after another on the same MjData gives exactly what it gives on its own."""
+    from vibeact.clone.replay import ReplayParams
+
+    d, s, t1, _ = _contact_frame(rig)
+    frames = 30
+    k = np.arange(frames)[:, None]
+    poses = np.repeat(rig.plate_pose(d, s - 0.001)[None], frames, axis=0)
+    poses[:, :3] += (0.02 * t1 - 0.005 * d) * k / FPS  # sliding while pressing in
+    state = np.repeat(rig.q[None], frames, axis=0)
+    objs = {"plate": poses, "plate2": np.repeat(rig.poses["plate2"][None], frames, axis=0)}
+    cold = replay_episode(rig.scene, state, np.zeros_like(state), objs, fps=FPS, params=ReplayParams(warmstart=False))
+    data = mujoco.MjData(rig.model)
+    warm = replay_episode(rig.scene, state, np.zeros_like(state), objs, fps=FPS, data=data)
+    assert cold.contact[:, 0].all() and cold.normal_force[:, 0].min() > 0
+    np.testing.assert_array_equal(warm.contact, cold.contact)
+    np.testing.assert_array_equal(warm.slip_speed, cold.slip_speed)
+    np.testing.assert_allclose(warm.normal_force, cold.normal_force, rtol=1e-3)
+    other = dict(objs, plate=poses[::-1].copy())  # another episode first, on the same data
+    replay_episode(rig.scene, state, np.zeros_like(state), other, fps=FPS, data=data)
+    again = replay_episode(rig.scene, state, np.zeros_like(state), objs, fps=FPS, data=data)
+    np.testing.assert_array_equal(again.normal_force, warm.normal_force)

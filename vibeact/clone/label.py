@@ -9,13 +9,18 @@ version, so labels can be traced to what made them.
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import copy
 import dataclasses
 import hashlib
 import json
+import multiprocessing
 import shutil
+import sys
 import time
-from collections.abc import Iterator
+import warnings
+from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,7 +37,7 @@ from vibeact.data.meta import atomic_write_json
 from vibeact.data.writer import EpisodeData, write_dataset
 from vibeact.errors import VibeactDataError
 from vibeact.metrics import rising_edges
-from vibeact.parallel import Where, run_tasks
+from vibeact.parallel import TaskFailedError, Where, run_tasks
 
 
 @dataclass
@@ -184,6 +189,68 @@ def _summary(staging: Path, episodes: int) -> list[dict]:
     return rows
 
 
+def _can_fork() -> bool:
+    return sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+
+
+def _replay_in_order(todo: list[int], task: Callable[[int], tuple], setup_args: tuple, workers: int,
+                     save: Callable[[int, dict], None]) -> Iterator[int]:
+    """Replay episodes ``todo`` (this process, or ``workers`` forked processes), stage each (``save``) and
+    yield them in order. The scene is built here once; forked workers inherit it (copy-on-write), so they
+    start in milliseconds and run only MuJoCo and numpy (none of the parent's threads' libraries). A failing
+    episode stops the yielding; the others are still replayed and staged (a rerun resumes), then the
+    failure is raised naming its episode."""
+    _init_worker(*setup_args)
+    failures: list[tuple[str, BaseException]] = []
+
+    def finish(e: int, get: Callable[[], tuple]) -> bool:
+        try:
+            _, raw = get()
+        except Exception as exc:  # noqa: BLE001  (kept, named and raised after the others finished)
+            failures.append((f"episode {e}", exc))
+            return False
+        save(e, raw)
+        return not failures
+
+    if workers <= 1:
+        for e in todo:
+            if finish(e, lambda e=e: _label_one(*task(e))):
+                yield e
+    else:
+        ctx = multiprocessing.get_context("fork")
+        with warnings.catch_warnings():
+            # fork with the parent's pyarrow threads alive is safe here: the workers never call pyarrow
+            warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
+            pool = cf.ProcessPoolExecutor(workers, mp_context=ctx)
+        with pool:
+            pending: deque = deque()
+            queue = iter(todo)
+
+            def submit() -> None:
+                for e in queue:
+                    with warnings.catch_warnings():
+                        warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
+                        pending.append((e, pool.submit(_label_one, *task(e))))
+                    return
+
+            for _ in range(2 * workers):
+                submit()
+            try:
+                while pending:
+                    e, fut = pending.popleft()
+                    ok = finish(e, fut.result)
+                    submit()
+                    if ok:
+                        yield e
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+    if len(failures) == 1 and isinstance(failures[0][1], VibeactDataError):
+        raise failures[0][1]
+    if failures:
+        raise TaskFailedError(failures, len(todo)) from failures[0][1]
+
+
 @locks_output("label", lambda ds, out=None, **_: ds.next_version_root(out))
 def label_dataset(
     ds: VibeactDataset,
@@ -246,34 +313,51 @@ def label_dataset(
         np.savez(tmp, **cols, penetration=raw["penetration"], **extra)
         tmp.rename(staging / f"episode-{e:06d}.npz")
 
-    tasks = ((f"episode {e}", (e, ds.columns(keys, [e]), objects, ds.fps, replay)) for e in todo)
-    run_tasks(_label_one, tasks, where=Where(workers, ray), total=len(todo), on_result=lambda _, r: save(*r),
-              setup=_init_worker, setup_args=(rig, objects, assets, replay), desc="labelling episodes",
-              unit="episode", progress=progress)
+    read: dict[int, dict[str, np.ndarray]] = {}  # columns read for a task, kept until the writer takes them
+
+    def task(e: int) -> tuple:
+        read[e] = ds.episode_columns(e)
+        return e, {k: read[e][k] for k in keys}, objects, ds.fps, replay
+
+    setup_args = (rig, objects, assets, replay)
+    if ray or (workers > 1 and not _can_fork()):
+        # every episode is replayed and staged before the writing starts
+        tasks = ((f"episode {e}", (e, ds.columns(keys, [e]), objects, ds.fps, replay)) for e in todo)
+        run_tasks(_label_one, tasks, where=Where(workers, ray), total=len(todo), on_result=lambda _, r: save(*r),
+                  setup=_init_worker, setup_args=setup_args, desc="labelling episodes", unit="episode",
+                  progress=progress)
+        replayed: Iterator[int] = iter(())
+    else:
+        replayed = _replay_in_order(todo, task, setup_args, workers, save)
 
     meta = copy.deepcopy(ds.meta)
-    entry = {**provenance, "episodes": ds.num_episodes}
-    if onsets is not None:
-        entry["onset_refinement"] = _refinement(staging, ds.num_episodes).to_json()
-    meta.record("label", entry)
     features = {**ds.features, **schema.dataset_features(labels=True)}
     features = {k: v for k, v in features.items()
                 if k in ds.features or k in schema.LABEL_KEYS}
 
     def episodes() -> Iterator[EpisodeData]:
+        # episodes are written as they are labelled, in order, while the workers replay the next ones
         tasks = ds.episode_tasks()
         for e in range(ds.num_episodes):
-            cols = ds.episode_columns(e)
+            if not (staging / f"episode-{e:06d}.npz").exists():
+                done = next(replayed)
+                assert done == e, (done, e)
+            cols = read.pop(e, None) or ds.episode_columns(e)
             with np.load(staging / f"episode-{e:06d}.npz") as z:
                 cols.update({k: z[k] for k in schema.LABEL_KEYS})
             a = ds.audio.episodes[e]
             yield EpisodeData(task=tasks[e], columns=cols, audio_file=ds.root / a.file,
                               from_timestamp=a.from_timestamp, to_timestamp=a.to_timestamp,
                               clock_scale=a.clock_scale, source=f"{ds.root} episode {e}")
+        # every episode is staged now; write_dataset saves ``meta`` after its last episode
+        entry = {**provenance, "episodes": ds.num_episodes}
+        if onsets is not None:
+            entry["onset_refinement"] = _refinement(staging, ds.num_episodes).to_json()
+        meta.record("label", entry)
 
-    per_finger = _summary(staging, ds.num_episodes)
     write_dataset(out, ds.repo_id, features, episodes(), meta, fps=ds.fps, total=ds.num_episodes,
-                  desc="writing labelled dataset", progress=progress)
+                  desc="labelling and writing", progress=progress)
+    per_finger = _summary(staging, ds.num_episodes)
     shutil.rmtree(staging, ignore_errors=True)
     return LabelReport(root=out, content_version=meta.content_version, episodes=ds.num_episodes, resumed=resumed,
                        frames=ds.num_frames, wall_seconds=time.perf_counter() - t0, fps=ds.fps,

@@ -61,6 +61,11 @@ class ReplayParams:
     object_fit_tolerance: float = 2.0
     #: ... and never where it is further than this from it (RMS over the window, m): no mocap is that noisy
     object_fit_max_m: float = 0.002
+    #: start each frame's constraint solve from the previous frame's accelerations (``qacc_warmstart``; the
+    #: first frame of an episode from zero, so an episode's labels never depend on another's). Contact and slip
+    #: labels are unchanged (they do not come from the solver); the normal-force proxy changes within the
+    #: solver's tolerance (relative 5e-6 on the labelling benchmark, 4e-4 at most in the tests); docs/labels.md.
+    warmstart: bool = True
 
     def __post_init__(self) -> None:
         if self.mode != "kinematic":
@@ -360,9 +365,14 @@ def replay_episode(
     data = data or mujoco.MjData(model)
     extractor = extractor or ContactExtractor(scene)
     extractor.flush()
+    forward, log, warm = mujoco.mj_forward, extractor.log, params.warmstart
+    data.qacc_warmstart[:] = 0.0
     for t in range(n):
         data.qpos[:] = qpos[t]
         data.qvel[:] = qvel[t]
-        mujoco.mj_forward(model, data)
-        extractor.log(data, t)
+        forward(model, data)
+        if warm:
+            data.qacc_warmstart[:] = data.qacc
+        if data.ncon:
+            log(data, t)
     return ReplayResult.of(extractor.flush().per_finger(n))

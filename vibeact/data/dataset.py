@@ -95,13 +95,17 @@ class VibeactDataset:
             if key not in hf.column_names:
                 raise VibeactDataError("no such column", file=self.root, field=key,
                                        expected=f"one of {hf.column_names}")
-        table = hf.with_format("numpy", columns=list(keys))
         if episodes is None:
             ranges = [(0, len(hf))]
         else:
             ranges = [tuple(int(x) for x in self.episode_bounds[e]) for e in episodes]
-        parts = [table[a:b] for a, b in ranges]
-        return {k: np.concatenate([p[k] for p in parts]) if parts else np.zeros((0,)) for k in keys}
+        out = {k: _numeric_column(hf, k, ranges) for k in keys}
+        slow = [k for k, v in out.items() if v is None]
+        if slow:
+            table = hf.with_format("numpy", columns=slow)
+            parts = [table[a:b] for a, b in ranges]
+            out.update({k: np.concatenate([p[k] for p in parts]) if parts else np.zeros((0,)) for k in slow})
+        return out
 
     def episode_columns(self, episode: int) -> dict[str, np.ndarray]:
         """Every parquet feature of one episode (LeRobot's own index columns excluded)."""
@@ -125,6 +129,31 @@ class VibeactDataset:
     def __repr__(self) -> str:
         return (f"VibeactDataset(repo_id={self.repo_id!r}, root='{self.root}', episodes={self.num_episodes}, "
                 f"frames={self.num_frames}, content_version={self.meta.content_version})")
+
+
+def _numeric_column(hf, key: str, ranges: list[tuple[int, int]]) -> np.ndarray | None:
+    """A numeric scalar or fixed-length vector column's rows ``ranges`` straight from Arrow (what
+    ``with_format("numpy")`` gives, without its per-row conversion); None for anything else."""
+    import pyarrow as pa
+
+    if getattr(hf, "_indices", None) is not None or not ranges:
+        return None
+    col = hf.data.table.column(key)
+    t = col.type
+    vector = pa.types.is_fixed_size_list(t)
+    inner = t.value_type if vector else t
+    if not (pa.types.is_integer(inner) or pa.types.is_floating(inner)) or col.null_count:
+        return None
+    parts = []
+    for a, b in ranges:
+        part = col.slice(a, b - a)
+        if vector:
+            flat = [c.flatten() for c in part.chunks]
+            values = pa.chunked_array(flat, type=inner).to_numpy() if flat else np.zeros(0, inner.to_pandas_dtype())
+            parts.append(values.reshape(-1, t.list_size))
+        else:
+            parts.append(part.to_numpy())
+    return np.concatenate(parts)
 
 
 def open_dataset(

@@ -76,6 +76,78 @@ def _no_image_embedding(features: dict[str, dict]):
         dataset_writer.embed_images = original
 
 
+def _arrow_dataset(mapping: dict, features, split=None):
+    """A ``datasets.Dataset`` of numpy columns built straight in Arrow, or None when a column is not a plain
+    numeric scalar or fixed-length vector (then ``datasets`` encodes it element by element as usual)."""
+    import pyarrow as pa
+
+    import datasets
+
+    schema_ = features.arrow_schema
+    arrays = []
+    for f in schema_:
+        col = mapping.get(f.name)
+        if not isinstance(col, np.ndarray):
+            return None
+        t = f.type
+        if pa.types.is_fixed_size_list(t) and col.ndim == 2 and col.shape[1] == t.list_size \
+                and (pa.types.is_integer(t.value_type) or pa.types.is_floating(t.value_type)):
+            values = pa.array(np.ascontiguousarray(col, dtype=t.value_type.to_pandas_dtype()).reshape(-1))
+            arrays.append(pa.FixedSizeListArray.from_arrays(values, type=t))
+        elif (pa.types.is_integer(t) or pa.types.is_floating(t)) and col.ndim == 1:
+            arrays.append(pa.array(np.asarray(col, dtype=t.to_pandas_dtype())))
+        else:
+            return None
+    table = datasets.table.InMemoryTable(pa.Table.from_arrays(arrays, schema=schema_))
+    # a random fingerprint: the default one hashes the whole table (about 0.1 s per 1,000 frames), and it
+    # only names cached transforms, which the writer never makes
+    return datasets.Dataset(table, info=datasets.DatasetInfo(features=features), split=split,
+                            fingerprint=datasets.fingerprint.generate_random_fingerprint())
+
+
+@contextlib.contextmanager
+def _numpy_columns_to_arrow():
+    """Build LeRobot's per-episode ``datasets.Dataset`` straight from the numpy columns (and stack them cheaply).
+
+    ``save_episode`` makes it with ``datasets.Dataset.from_dict``, which encodes every element of every row
+    in Python (about 0.3 s per 1,000 frames here, the largest cost of writing a dataset); the Arrow arrays
+    built from the columns directly are the same table (same schema and values, so the same parquet file).
+    """
+    from lerobot.datasets import dataset_writer
+
+    import datasets
+
+    class _Dataset:
+        @staticmethod
+        def from_dict(mapping, features=None, info=None, split=None):
+            fast = _arrow_dataset(mapping, features, split) if features is not None and info is None else None
+            return fast if fast is not None else datasets.Dataset.from_dict(mapping, features=features, info=info,
+                                                                            split=split)
+
+    class _Datasets:
+        Dataset = _Dataset
+
+    class _Numpy:
+        """numpy, but ``stack`` of one array is its copy: ``save_episode`` stacks every column, and numpy
+        stacks an array's rows one by one (about 0.1 s per 1,000 frames of a dataset's columns)."""
+
+        def __getattr__(self, name: str):
+            return getattr(np, name)
+
+        @staticmethod
+        def stack(arrays, *args, **kwargs):
+            if isinstance(arrays, np.ndarray) and not args and not kwargs:
+                return arrays.copy()
+            return np.stack(arrays, *args, **kwargs)
+
+    original = dataset_writer.datasets, dataset_writer.np
+    dataset_writer.datasets, dataset_writer.np = _Datasets, _Numpy()
+    try:
+        yield
+    finally:
+        dataset_writer.datasets, dataset_writer.np = original
+
+
 def temporary_sibling(root: Path, purpose: str) -> Path:
     return sibling(root, purpose)
 
@@ -112,7 +184,7 @@ def _write_locked(root: Path, repo_id: str, features: dict[str, dict], episodes:
     shutil.rmtree(tmp, ignore_errors=True)
     own = {k: v for k, v in features.items() if k not in _LEROBOT_OWN}
     try:
-        with _no_image_embedding(own):
+        with _no_image_embedding(own), _numpy_columns_to_arrow():
             meta.audio_episodes = _write_episodes(tmp, repo_id, own, episodes, fps, total, desc, progress)
         meta.save(tmp)
         os.rename(tmp, root)
