@@ -241,7 +241,7 @@ def test_provenance_is_what_the_run_used_and_a_changed_resume_is_refused(touch_d
     assert p["replay"] == {"mode": "kinematic", "contacts": "all", "frictionloss": False,
                            "joint_velocity": "positions", "smoothing_s": 0.05, "object_smoothing_s": None,
                            "object_filter": "hand", "object_window_s": 0.3, "object_fit_tolerance": 2.0,
-                           "object_fit_max_m": 0.002, "warmstart": True}
+                           "object_fit_max_m": 0.002, "warmstart": True, "slip_point": "surface"}
     dt = 0.015
     assert p["tactile"] == pytest.approx({
         "slip_threshold": 0.004, "m_max": 0.05, "onset_pulse_s": 3 * dt, "onset_refractory_s": 2 * dt,

@@ -110,6 +110,7 @@ class FingertipContactReader:
         # a tip touches "the world" when the other geom is outside the hand, or another finger's tip
         self.is_hand_not_tip = is_hand & (self.finger_of_geom < 0)
         self._may_touch = self.finger_of_geom >= 0
+        self._body_of_geom = np.asarray(model.geom_bodyid, dtype=np.int64)
         self._log: list[tuple] = []
 
     @classmethod
@@ -117,8 +118,12 @@ class FingertipContactReader:
         """The reader of a :class:`vibeact.clone.scene.Scene`'s model."""
         return cls(scene.model, scene.fingertip_geoms, scene.hand_geoms)
 
-    def log(self, data: mujoco.MjData, step: int) -> None:
-        """Keep state ``step``'s contacts for the next :meth:`flush` (a copy of MuJoCo's arrays, no decoding)."""
+    def log(self, data: mujoco.MjData, step: int, surface: bool = False) -> None:
+        """Keep state ``step``'s contacts for the next :meth:`flush` (a copy of MuJoCo's arrays, no decoding).
+
+        ``surface``: a penetrating tip's tangential velocity is taken at the other geom's surface point, not at
+        MuJoCo's contact point midway through the penetration (see :meth:`_decode`); needs the bodies' angular
+        velocities (``cvel``, which ``mj_forward`` computes), kept here too."""
         n = data.ncon
         if n == 0:
             return
@@ -129,7 +134,7 @@ class FingertipContactReader:
         nefc = data.nefc
         self._log.append((step, geom.copy(), con.dist.copy(), con.efc_address.copy(), con.dim.copy(),
                           con.pos.copy(), con.frame.copy(), data.efc_force[:nefc].copy(),
-                          data.efc_vel[:nefc].copy()))
+                          data.efc_vel[:nefc].copy(), data.cvel[:, :3].copy() if surface else None))
 
     def flush(self) -> ContactRecords:
         """The records of every state logged since the last flush (the log is emptied)."""
@@ -142,18 +147,25 @@ class FingertipContactReader:
         efc_len = np.array([len(e[7]) for e in log])
         efc_force, efc_vel = np.concatenate([e[7] for e in log]), np.concatenate([e[8] for e in log])
         offset = np.repeat(np.cumsum(efc_len) - efc_len, counts)
-        return self._decode(step, geom, dist, adr, dim, pos, frame, offset, efc_force, efc_vel)
+        omega = None
+        if any(e[9] is not None for e in log):
+            if any(e[9] is None for e in log):
+                raise ValueError("states logged with and without surface=True cannot be flushed together")
+            spin = np.stack([e[9] for e in log])  # (states, nbody, 3) world-frame angular velocities
+            omega = spin[np.repeat(np.arange(len(log)), counts)[:, None], self._body_of_geom[geom]]  # (n, 2, 3)
+        return self._decode(step, geom, dist, adr, dim, pos, frame, offset, efc_force, efc_vel, omega)
 
-    def read(self, data: mujoco.MjData, step: int = 0) -> ContactRecords:
+    def read(self, data: mujoco.MjData, step: int = 0, surface: bool = False) -> ContactRecords:
         """The records of the current state of ``data`` (as state ``step``); anything logged is kept."""
         pending, self._log = self._log, []
-        self.log(data, step)
+        self.log(data, step, surface)
         try:
             return self.flush()
         finally:
             self._log = pending
 
-    def _decode(self, step, geom, dist, adr, dim, pos, frame, offset, efc_force, efc_vel) -> ContactRecords:
+    def _decode(self, step, geom, dist, adr, dim, pos, frame, offset, efc_force, efc_vel,
+                omega=None) -> ContactRecords:
         fing = self.finger_of_geom[geom]  # (n, 2)
         # side 0: geom1 is the tip; side 1: geom2 is
         sel = (fing >= 0) & ~self.is_hand_not_tip[geom[:, ::-1]] & (dist <= 0.0)[:, None]
@@ -169,7 +181,19 @@ class FingertipContactReader:
         fr = frame[i].reshape(-1, 3, 3)
         sign = np.where(side == 0, -1.0, 1.0)  # MuJoCo's velocity rows are geom2 relative to geom1
         tv = sign[:, None] * (fr[:, 1] * t1[:, None] + fr[:, 2] * t2[:, None])
+        speed = np.hypot(t1, t2)
+        depth = np.maximum(-dist[i], 0.0)
+        other = geom[i, 1 - side]
+        if omega is not None:
+            # MuJoCo's contact point lies midway through the penetration; a rigid object's surface is where a
+            # sunk (soft) fingertip really touches it, depth/2 from there towards the tip (-n from geom1 to
+            # geom2 when the object is geom2). Moving the point by d changes the relative velocity by
+            # (w_tip - w_other) x d, which is tangential: a rotating tip pressed straight in would otherwise
+            # read depth/2 * |w| of slip. Tip-tip contacts (both pads soft) keep the midpoint.
+            shift = (sign * 0.5 * depth * (self.finger_of_geom[other] < 0))[:, None] * fr[:, 0]
+            spin = omega[i, side] - omega[i, 1 - side]
+            tv = np.where(tangent[:, None], tv + np.cross(spin, shift), 0.0)
+            speed = np.linalg.norm(tv, axis=1)
         return ContactRecords(
-            step=step[i], finger=fing[i, side], other=geom[i, 1 - side], point=pos[i], frame=fr,
-            depth=np.maximum(-dist[i], 0.0), normal_force=fn, tangential_velocity=tv, slip_speed=np.hypot(t1, t2),
-            closing_speed=-vn)
+            step=step[i], finger=fing[i, side], other=other, point=pos[i], frame=fr, depth=depth,
+            normal_force=fn, tangential_velocity=tv, slip_speed=speed, closing_speed=-vn)

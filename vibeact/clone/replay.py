@@ -66,6 +66,10 @@ class ReplayParams:
     #: labels are unchanged (they do not come from the solver); the normal-force proxy changes within the
     #: solver's tolerance (relative 5e-6 on the labelling benchmark, 4e-4 at most in the tests); docs/labels.md.
     warmstart: bool = True
+    #: where a penetrating tip's slip velocity is taken: "contact" (MuJoCo's contact point, midway through the
+    #: penetration) or "surface" (the touched object's surface point: a rotating tip pressed straight in
+    #: does not read depth/2 x its angular velocity as slip). Measured effect: docs/labels.md.
+    slip_point: str = "surface"
 
     def __post_init__(self) -> None:
         if self.mode != "kinematic":
@@ -80,6 +84,8 @@ class ReplayParams:
             raise ValueError(f"replay object_filter {self.object_filter!r}: expected 'none' or 'hand'")
         if self.object_smoothing_s is not None and self.object_smoothing_s < 0:
             raise ValueError(f"replay object_smoothing_s {self.object_smoothing_s}: expected >= 0 or None")
+        if self.slip_point not in ("contact", "surface"):
+            raise ValueError(f"replay slip_point {self.slip_point!r}: expected 'contact' or 'surface'")
         if self.object_window_s < 0:
             raise ValueError(f"replay object_window_s {self.object_window_s}: expected >= 0")
 
@@ -366,6 +372,7 @@ def replay_episode(
     extractor = extractor or ContactExtractor(scene)
     extractor.flush()
     forward, log, warm = mujoco.mj_forward, extractor.log, params.warmstart
+    surface = params.slip_point == "surface"
     data.qacc_warmstart[:] = 0.0
     for t in range(n):
         data.qpos[:] = qpos[t]
@@ -374,5 +381,5 @@ def replay_episode(
         if warm:
             data.qacc_warmstart[:] = data.qacc
         if data.ncon:
-            log(data, t)
+            log(data, t, surface)
     return ReplayResult.of(extractor.flush().per_finger(n))

@@ -335,9 +335,10 @@ class ContactReader:
     def of_scene(cls, scene) -> ContactReader:
         return cls(scene.model, scene.fingertip_geoms, scene.hand_geoms)
 
-    def read(self, data: mujoco.MjData) -> FingertipContacts:
+    def read(self, data: mujoco.MjData, surface: bool = False) -> FingertipContacts:
+        """``surface``: slip taken at the touched surface (``ReplayParams.slip_point == "surface"``)."""
         out = FingertipContacts()
-        rec = self._reader.read(data)
+        rec = self._reader.read(data, surface=surface)
         for f, point, v in zip(rec.finger.tolist(), rec.point, rec.tangential_velocity, strict=True):
             out.points[f].append(point)
             out.slip[f].append(v)
@@ -439,7 +440,7 @@ def replay_kinematics(ds, episode: int, cols: Mapping[str, np.ndarray], rig=None
         data.qpos[:], data.qvel[:] = qpos[t], qvel[t]
         mujoco.mj_forward(model, data)
         xpos[t], xquat[t] = data.xpos, data.xquat
-        contacts.append(reader.read(data))
+        contacts.append(reader.read(data, surface=params.slip_point == "surface"))
     return scene, xpos, xquat, contacts
 
 
