@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import time
 from pathlib import Path
@@ -108,12 +109,19 @@ def main() -> None:
     t_full = _best(lambda: bare(full.model, mujoco.MjData(full.model)), repeats)
     contact_frames = sum(int(r.contact.any(axis=1).sum()) for r in results)
 
+    cpu: dict[int, tuple[float, float]] = {}  # workers -> CPU seconds of (this process, its worker processes)
+
     def end_to_end(workers: int, ray: str | None = None) -> float:
         out = OUT / f"labelled_{'ray' if ray else f'w{workers}'}"
         shutil.rmtree(out, ignore_errors=True)
+        r0 = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
         t0 = time.perf_counter()
         label_dataset(ds, out, workers=workers, ray=ray, progress=False)
-        return time.perf_counter() - t0
+        t = time.perf_counter() - t0
+        r1 = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+        if not ray:
+            cpu[workers] = tuple(b.ru_utime + b.ru_stime - a.ru_utime - a.ru_stime for a, b in zip(r0, r1, strict=True))
+        return t
 
     t_label1 = end_to_end(1)
     os.sched_setaffinity(0, _ALL_CPUS)
@@ -150,6 +158,13 @@ def main() -> None:
     for name, t, ratio in rows:
         goal = " (goal ≥ 200×)" if name.startswith("replay") or name.startswith("label_dataset, 1") else ""
         print(f"| {name} | {t:.3f} | {audio_s / t:.0f}×{goal} | {ratio} |")
+    if 2 in cpu and 1 in cpu:
+        # what two idle cores would allow: the parent's share runs beside the workers', each on one core
+        parent, workers = cpu[2]
+        bound = max(parent, (parent + workers) / 2)
+        print(f"\nCPU seconds: 1 worker {sum(cpu[1]):.2f}; 2 workers: parent {parent:.2f} + workers {workers:.2f}, "
+              f"so on two idle cores at best {bound:.2f} s = {sum(cpu[1]) / bound:.2f}× faster than 1 "
+              "(an estimate from CPU time, not a timing)")
 
 
 if __name__ == "__main__":
