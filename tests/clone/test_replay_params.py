@@ -75,3 +75,24 @@ def test_object_filter_params_are_checked():
         ReplayParams(object_filter="kalman")
     with pytest.raises(ValueError, match="object_window_s"):
         ReplayParams(object_window_s=-1.0)
+
+
+def test_palm_poses_equal_mujoco_forward_kinematics():
+    """The whole-episode forward kinematics of the palm equals mj_kinematics frame by frame."""
+    import mujoco
+
+    from vibeact.clone.replay import palm_poses
+    from vibeact.clone.scene import ObjectPlacement, RigConfig, build_scene
+
+    scene = build_scene(RigConfig(), [ObjectPlacement("cube")])
+    m = scene.model
+    rng = np.random.default_rng(3)
+    state = rng.uniform(-1.5, 1.5, (50, len(scene.qpos_adr)))
+    fast = palm_poses(scene, state)
+    data = mujoco.MjData(m)
+    body = m.body(scene.rig.hand_prefix + scene.rig.hand_root_body).id
+    for t in range(len(state)):
+        data.qpos[scene.qpos_adr] = state[t]
+        mujoco.mj_kinematics(m, data)
+        np.testing.assert_allclose(fast[t, :3], data.xpos[body], atol=1e-12)
+        np.testing.assert_allclose(fast[t, 3:], data.xquat[body], atol=1e-12)

@@ -302,15 +302,56 @@ def scene_fixed(track: np.ndarray) -> bool:
     return bool(len(track) == 0 or (track == track[:1]).all())
 
 
+def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    half = 0.5 * angle[:, None]
+    return np.concatenate([np.cos(half), np.sin(half) * axis], axis=1)
+
+
 def palm_poses(scene: Scene, state: np.ndarray) -> np.ndarray:
-    """World poses (frames, 7) of the hand's root body for recorded joint positions (frames, 23)."""
+    """World poses (frames, 7) of the hand's root body for recorded joint positions (frames, 23).
+
+    MuJoCo's forward kinematics of the chain from the world to that body, for all frames at once (the
+    chain's joints are hinges and slides; anything else falls back to ``mj_kinematics`` frame by frame)."""
+    model = scene.model
+    state = np.asarray(state, dtype=np.float64)
+    body = int(model.body(scene.rig.hand_prefix + scene.rig.hand_root_body).id)
+    qpos = np.repeat(model.qpos0[None], len(state), axis=0)
+    qpos[:, scene.qpos_adr] = state
+    chain = []
+    b = body
+    while b > 0:
+        chain.append(b)
+        b = int(model.body_parentid[b])
+    joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] in chain]
+    hinge, slide = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+    simple = all(int(model.jnt_type[j]) in (hinge, slide) for j in joints)
+    if not simple or any(model.body_mocapid[b] >= 0 for b in chain):
+        return _palm_poses_stepwise(scene, qpos, body)
+    n = len(state)
+    pos, quat = np.zeros((n, 3)), np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    for b in reversed(chain):  # as mj_kinematics: body offset in the parent frame, then its joints in order
+        pos = pos + _qrot(quat, np.broadcast_to(model.body_pos[b], (n, 3)))
+        quat = _qmul(quat, np.broadcast_to(model.body_quat[b], (n, 4)))
+        for j in (j for j in joints if model.jnt_bodyid[j] == b):
+            adr = int(model.jnt_qposadr[j])
+            value = qpos[:, adr] - model.qpos0[adr]
+            if int(model.jnt_type[j]) == slide:
+                pos = pos + _qrot(quat, np.broadcast_to(model.jnt_axis[j], (n, 3))) * value[:, None]
+                continue
+            anchor = pos + _qrot(quat, np.broadcast_to(model.jnt_pos[j], (n, 3)))
+            quat = _qmul(quat, _axis_angle(model.jnt_axis[j], value))
+            quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+            pos = anchor - _qrot(quat, np.broadcast_to(model.jnt_pos[j], (n, 3)))
+        quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    return np.concatenate([pos, quat], axis=1)
+
+
+def _palm_poses_stepwise(scene: Scene, qpos: np.ndarray, body: int) -> np.ndarray:
     model = scene.model
     data = mujoco.MjData(model)
-    body = int(model.body(scene.rig.hand_prefix + scene.rig.hand_root_body).id)
-    out = np.empty((len(state), 7))
-    adr = scene.qpos_adr
-    for t, q in enumerate(np.asarray(state, dtype=np.float64)):
-        data.qpos[adr] = q
+    out = np.empty((len(qpos), 7))
+    for t, q in enumerate(qpos):
+        data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         out[t, :3], out[t, 3:] = data.xpos[body], data.xquat[body]
     return out
