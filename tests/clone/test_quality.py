@@ -61,3 +61,25 @@ def two_session_root_unlabelled(tmp_path):
     write_example_session(tmp_path / "raw" / "s", seconds=2.0, truth=True)
     ingest([tmp_path / "raw"], "t/u", tmp_path / "ds", progress=False)
     return open_dataset("t/u", tmp_path / "ds")
+
+
+def test_means_leave_out_a_finger_with_nothing_to_find():
+    """A finger with no onset and no slip in truth or labels is undefined: the means are over the other
+    three (worked by hand), not NaN, and the pooled scores sum the counts."""
+    from vibeact.clone.quality import LabelQuality
+    from vibeact.metrics import FingerScores
+
+    # (tp, fp, fn): onset F1 = 2tp / (2tp + fp + fn); slip the same; MAE = abs_err_sum / slipping frames
+    fingers = [FingerScores((2, 0, 0), (3, 1, 0), 6.0, 3, 100),   # onset 1.0, slip 6/7, MAE 2.0
+               FingerScores((1, 1, 0), (1, 0, 1), 12.0, 2, 100),  # onset 2/3, slip 2/3, MAE 6.0
+               FingerScores((0, 0, 0), (0, 0, 0), 0.0, 0, 100),   # nothing to find, nothing found
+               FingerScores((1, 0, 1), (4, 0, 0), 4.0, 4, 100)]   # onset 2/3, slip 1.0, MAE 1.0
+    m = LabelQuality(fingers, [1.0] * 4, 1, 400).means()
+    assert m["onset_f1"] == pytest.approx((1 + 2 / 3 + 2 / 3) / 3)
+    assert m["slip_f1"] == pytest.approx((6 / 7 + 2 / 3 + 1) / 3)
+    assert m["slip_mae_mm_s"] == pytest.approx((2 + 6 + 1) / 3)
+    # pooled: onset tp 4 fp 1 fn 1 -> 8/10; slip tp 8 fp 1 fn 1 -> 16/18; MAE 22 / 9
+    assert m["onset_f1_pooled"] == pytest.approx(0.8)
+    assert m["slip_f1_pooled"] == pytest.approx(16 / 18)
+    assert m["slip_mae_pooled_mm_s"] == pytest.approx(22 / 9)
+    assert (m["onsets_ref"], m["onsets_pred"]) == (5, 5)  # tp + fn, tp + fp

@@ -19,7 +19,7 @@ import numpy as np
 from vibeact import schema, tactile
 from vibeact.data.dataset import VibeactDataset
 from vibeact.errors import VibeactDataError
-from vibeact.metrics import FingerScores, f1, fmt, frame_counts, score_table
+from vibeact.metrics import FingerScores, f1, fmt, frame_counts, score_table, summarize
 
 
 @dataclass
@@ -38,14 +38,15 @@ class LabelQuality:
         return f"{text}\ncontact F1: {contact}"
 
     def means(self) -> dict[str, float]:
-        """Per-finger means of onset F1, slip F1 and slip MAE [mm/s] (fingers without slipping frames left out
-        of the MAE), as :func:`vibeact.metrics.score_table` prints them."""
-        mae = [s.slip_mae_mm_s for s in self.fingers if s.slipping_frames]
-        return {"onset_f1": float(np.mean([s.onset_f1 for s in self.fingers])),
-                "slip_f1": float(np.mean([s.slip_f1 for s in self.fingers])),
-                "slip_mae_mm_s": float(np.mean(mae)) if mae else float("nan"),
-                "onsets_ref": int(sum(s.onset[0] + s.onset[2] for s in self.fingers)),
-                "onsets_pred": int(sum(s.onset[0] + s.onset[1] for s in self.fingers))}
+        """Per-finger means of onset F1, slip F1 and slip MAE [mm/s] over the fingers where each is defined
+        (a finger with nothing to find and nothing found is left out) and the pooled scores, as
+        :func:`vibeact.metrics.score_table` prints them."""
+        s = summarize(self.fingers)
+        return {"onset_f1": s.onset_f1, "slip_f1": s.slip_f1, "slip_mae_mm_s": s.slip_mae_mm_s,
+                "onset_f1_pooled": s.onset_f1_pooled, "slip_f1_pooled": s.slip_f1_pooled,
+                "slip_mae_pooled_mm_s": s.slip_mae_pooled_mm_s,
+                "onsets_ref": int(sum(f.onset[0] + f.onset[2] for f in self.fingers)),
+                "onsets_pred": int(sum(f.onset[0] + f.onset[1] for f in self.fingers))}
 
 
 class QualityAccumulator:
