@@ -9,7 +9,8 @@ on one core (the process is pinned, thread pools limited to one thread):
 2. replay: :func:`vibeact.clone.replay.replay_episode` (object velocities, forward, contact extraction);
 3. ``label_dataset`` end to end with one worker (column reads, replay, tactile vector, writing the new
    dataset version);
-4. ``label_dataset`` with ``--workers 2`` on two cores (the process is unpinned for this row);
+4. ``label_dataset`` with ``--workers 2`` on two cores (the process is unpinned for this row; the workers are
+   forked from it, the parent writes the dataset while they replay);
 5. ``label_dataset`` as Ray tasks (``--ray``) on a local Ray instance of two CPUs, started before the timing
    (its start-up is printed on its own), a first job (worker processes start) and a second one (they are
    reused); ``--no-ray`` skips these rows.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import time
 from pathlib import Path
@@ -107,12 +109,19 @@ def main() -> None:
     t_full = _best(lambda: bare(full.model, mujoco.MjData(full.model)), repeats)
     contact_frames = sum(int(r.contact.any(axis=1).sum()) for r in results)
 
+    cpu: dict[int, tuple[float, float]] = {}  # workers -> CPU seconds of (this process, its worker processes)
+
     def end_to_end(workers: int, ray: str | None = None) -> float:
         out = OUT / f"labelled_{'ray' if ray else f'w{workers}'}"
         shutil.rmtree(out, ignore_errors=True)
+        r0 = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
         t0 = time.perf_counter()
         label_dataset(ds, out, workers=workers, ray=ray, progress=False)
-        return time.perf_counter() - t0
+        t = time.perf_counter() - t0
+        r1 = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+        if not ray:
+            cpu[workers] = tuple(b.ru_utime + b.ru_stime - a.ru_utime - a.ru_stime for a, b in zip(r0, r1, strict=True))
+        return t
 
     t_label1 = end_to_end(1)
     os.sched_setaffinity(0, _ALL_CPUS)
@@ -134,11 +143,14 @@ def main() -> None:
         ("bare mj_forward, full simulation model", t_full, f"{t_full / t_bare:.2f}×"),
         ("replay_episode (forward + contacts)", t_replay, f"{t_replay / t_bare:.2f}× (goal ≤ 1.5×)"),
         ("label_dataset, 1 worker (end to end)", t_label1, f"{t_label1 / t_bare:.2f}×"),
-        (f"label_dataset, 2 workers on {len(_ALL_CPUS)} cores", t_label2, f"{t_label1 / t_label2:.2f}× faster than 1"),
+        (f"label_dataset, 2 workers on {len(_ALL_CPUS)} cores", t_label2,
+         f"{t_label1 / t_label2:.2f}× faster than 1 (goal ≥ 1.8×)"),
         ("label_dataset, Ray tasks on 2 CPUs, first job", t_ray_cold,
          f"{t_label2 / t_ray_cold:.2f}× the speed of 2 workers (ray.init {t_ray_start:.1f} s not counted)"),
         ("label_dataset, Ray tasks on 2 CPUs, next job", t_ray, f"{t_label2 / t_ray:.2f}× the speed of 2 workers"),
     ]
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"load average at the end: {load} (on {os.cpu_count()} CPUs; anything else running slows every row)")
     print(f"{frames} frames at {fps} Hz ({audio_s:.0f} s, {ds.num_episodes} episodes, {contact_frames} frames with "
           f"fingertip contact), model nq={model.nq} nv={model.nv} ngeom={model.ngeom}; pinned to CPU {CPU}\n")
     print("| measurement | seconds | × real time | ratio |")
@@ -146,6 +158,13 @@ def main() -> None:
     for name, t, ratio in rows:
         goal = " (goal ≥ 200×)" if name.startswith("replay") or name.startswith("label_dataset, 1") else ""
         print(f"| {name} | {t:.3f} | {audio_s / t:.0f}×{goal} | {ratio} |")
+    if 2 in cpu and 1 in cpu:
+        # what two idle cores would allow: the parent's share runs beside the workers', each on one core
+        parent, workers = cpu[2]
+        bound = max(parent, (parent + workers) / 2)
+        print(f"\nCPU seconds: 1 worker {sum(cpu[1]):.2f}; 2 workers: parent {parent:.2f} + workers {workers:.2f}, "
+              f"so on two idle cores at best {bound:.2f} s = {sum(cpu[1]) / bound:.2f}× faster than 1 "
+              "(an estimate from CPU time, not a timing)")
 
 
 if __name__ == "__main__":
