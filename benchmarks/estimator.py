@@ -156,18 +156,42 @@ def fold_bn_model(model: TactileEstimator) -> TactileEstimator:
     return m
 
 
-#: Training paths timed side by side: (label, precision, features cached).
-TRAINING_PATHS = (("today: float32, features every step", "float32", False),
-                  ("float32, cached features", "float32", True),
-                  ("bfloat16 autocast, features every step", "bfloat16", False),
-                  ("bfloat16 autocast, cached features", "bfloat16", True))
+#: Training paths timed side by side: (label, precision, features cached, channels-last convs, fused AdamW).
+TRAINING_PATHS = (("today: float32, features every step", "float32", False, False, False),
+                  ("float32, cached features", "float32", True, False, False),
+                  ("new: cached, channels-last, fused AdamW", "float32", True, True, True),
+                  ("bfloat16 autocast, features every step", "bfloat16", False, False, False),
+                  ("bfloat16, cached, channels-last, fused", "bfloat16", True, True, True))
+
+
+def training_flops_per_window(model: TactileEstimator) -> float:
+    """FLOPs of one window's forward + backward (torch's FLOP counter: convolutions and matmuls)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    m = TactileEstimator("ie_ih", stats=model.stats).train()
+    cfg = m.feature_config
+    logmel = torch.randn(8, schema.NUM_MICROPHONES, cfg.frames, cfg.n_mels)
+    with FlopCounterMode(display=False) as counter:
+        out = m.from_features(logmel, torch.randn(8, schema.NUM_MICROPHONES, 4))
+        sum(v.sum() for v in out.values()).backward()
+    return counter.get_total_flops() / 8
+
+
+def matmul_rate(n: int = 1536, reps: int = 4) -> float:
+    """FLOP/s of a float32 (n × n) @ (n × n) matmul with torch's threads: what this CPU's BLAS sustains."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    a @ b
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        a @ b
+    return 2 * n ** 3 * reps / (time.perf_counter() - t0)
 
 
 def training_throughput(model: TactileEstimator, batches: int) -> list[tuple[str, float]]:
     """Windows/s of one training step (forward + backward + AdamW, batch 64) per path of
     :data:`TRAINING_PATHS`, the paths stepping in turn (round robin) so that a shared machine's load falls on
     all of them alike; medians over ``batches`` steps after one warm-up step each."""
-    from vibeact.estimator.train import AMPLITUDE, LOGMEL, network
+    from vibeact.estimator.train import AMPLITUDE, LOGMEL, make_optimizer, network
 
     torch.set_num_threads(len(os.sched_getaffinity(0)))
     device = torch.device("cpu")
@@ -182,13 +206,16 @@ def training_throughput(model: TactileEstimator, batches: int) -> list[tuple[str
     cached = {LOGMEL: logmel, AMPLITUDE: amp, **labels}  # what the feature cache hands the loop
     loss_fn = TactileLoss()
     runs = []
-    for label, precision, use_cache in TRAINING_PATHS:
+    for label, precision, use_cache, channels_last, fused in TRAINING_PATHS:
         if precision == "bfloat16" and not bf16_matmul_is_fast():
             continue
         torch.manual_seed(0)
         m = TactileEstimator("ie_ih", stats=model.stats).train()
-        runs.append((label, precision, cached if use_cache else raw, m, torch.optim.AdamW(m.parameters(), lr=3e-4),
-                     []))
+        for enc in m.encoders:
+            enc.channels_last = channels_last
+        opt = (make_optimizer(m, 3e-4, 0.01, device) if fused
+               else torch.optim.AdamW(m.parameters(), lr=3e-4, foreach=False))
+        runs.append((label, precision, cached if use_cache else raw, m, opt, []))
     for i in range(batches + 1):
         for _, precision, batch, m, opt, ts in runs:
             t0 = time.perf_counter()
@@ -301,13 +328,19 @@ def main() -> None:
 
 def print_training(model: TactileEstimator, args) -> None:
     batches = args.batches or (3 if args.quick else 8)
+    rate0 = matmul_rate()
     rows = training_throughput(model, batches)
+    rate = 0.5 * (rate0 + matmul_rate())
+    flops = training_flops_per_window(model)
     n = len(os.sched_getaffinity(0))
     print(f"\ntraining throughput (forward + backward + AdamW, batch 64, ie_ih, {n} CPUs, {batches} steps per path, "
           "paths in turn; the loop's path: recipes/train_estimator.py --precision=auto --cache_features=true)")
     base = rows[0][1]
     for label, tput in rows:
         print(f"  {label:<42} {tput:8.1f} windows/s  {tput / base:5.2f}x today's")
+    print(f"  roof: {flops / 1e9:.2f} GFLOP per window (forward + backward); float32 matmul here sustains "
+          f"{rate / 1e9:.1f} GFLOP/s (before and after the rows) -> at most {rate / flops:.1f} windows/s")
+    print(f"  {os.getloadavg()[0]:.2f} load average (1 min) at the end")
 
 
 if __name__ == "__main__":

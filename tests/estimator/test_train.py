@@ -261,3 +261,21 @@ def test_recipes_take_lerobot_style_flags(labelled, tmp_path, capsys, load_recip
     assert ev.frames > 0
     text = capsys.readouterr().out
     assert "vs labels" in text and "vs world truth" in text and "index" in text and "thumb" in text
+
+
+def test_the_fused_optimizer_makes_the_plain_adamw_update():
+    torch.manual_seed(0)
+    a = torch.nn.Sequential(torch.nn.Linear(5, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
+    b = torch.nn.Sequential(torch.nn.Linear(5, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
+    b.load_state_dict(a.state_dict())
+    fused = train_module.make_optimizer(a, 1e-2, 0.01, torch.device("cpu"))
+    assert fused.defaults["fused"]  # this torch has the CPU kernel: the comparison is not plain against plain
+    plain = torch.optim.AdamW(b.parameters(), lr=1e-2, weight_decay=0.01, foreach=False)
+    x = torch.randn(16, 5)
+    for _ in range(5):
+        for model, opt in ((a, fused), (b, plain)):
+            opt.zero_grad()
+            model(x).square().mean().backward()
+            opt.step()
+    for p, q in zip(a.parameters(), b.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)

@@ -147,9 +147,15 @@ class MicrophoneEncoder(nn.Module):
                                         for a, b in zip(tchans[:-1], tchans[1:], strict=True)])
         self.attention = AttentionPool(arch.embed_dim)
 
+    #: run the conv blocks on channels-last (NHWC) activations: oneDNN's native layout on CPU, so no layout
+    #: reorder around every conv (measured in benchmarks/estimator.py); the same maths as NCHW
+    channels_last: bool = True
+
     def sequence(self, x: torch.Tensor) -> torch.Tensor:
         """Per-step features before attention pooling: (N, 1, T, F) → (N, 128, T)."""
-        return self.temporal(self.mel_pool(self.conv(x)).squeeze(-1))
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return self.temporal(self.mel_pool(self.conv(x)).squeeze(-1).contiguous())
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.attention(self.sequence(x))

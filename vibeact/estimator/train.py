@@ -285,6 +285,16 @@ BF16_BOUND = {"relative": 0.02}
 LOGMEL, AMPLITUDE = "features.logmel", "features.amplitude"
 
 
+def make_optimizer(model: torch.nn.Module, lr: float, weight_decay: float,
+                   device: torch.device) -> torch.optim.Optimizer:
+    """AdamW, its fused kernel where this torch has one for the device (one pass over all parameters instead
+    of about ten small ops per parameter tensor; the same update)."""
+    try:
+        return torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
+    except (RuntimeError, ValueError):
+        return torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
+
+
 def resolve_precision(precision: str, device: torch.device) -> str:
     """``"auto"`` → ``"bfloat16"`` on a CPU with native bf16 matmul, ``"float32"`` elsewhere (CUDA included)."""
     if precision not in PRECISIONS:
@@ -615,7 +625,7 @@ def train(cfg: TrainConfig) -> TrainReport:
     lr = cfg.lr if cfg.lr is not None else DEFAULT_LR[cfg.stage]
     steps_per_epoch = math.ceil(len(_epoch_order(sources, cfg, 0)) / cfg.batch_size)
     total_steps = steps_per_epoch * cfg.epochs
-    optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=cfg.weight_decay)
+    optimizer = make_optimizer(model, lr, cfg.weight_decay, device)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: cosine_factor(step, total_steps))
     loss_fn = TactileLoss()
     precision = resolve_precision(cfg.precision, device)
