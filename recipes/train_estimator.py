@@ -12,6 +12,7 @@
 
     # joint training: --dataset (pretraining set) and --finetune_dataset together
     # a minute-scale smoke run: add --quick=true;  continue an interrupted run: add --resume=true
+    # the 30-minute CPU budget (fixed step counts, warm-up, event-aware sampling): add --budget=cpu
 
 A full epoch is one sample per frame: on a CPU use --frames_per_episode (or --frame_stride); see
 vibeact/estimator/train.py for the data, checkpoint and resume rules.
@@ -24,21 +25,26 @@ from dataclasses import dataclass
 import draccus
 import torch
 
-from vibeact.estimator.train import TrainConfig, quick, train
+from vibeact.estimator.train import TrainConfig, budget, quick, train
 
 
 @dataclass
 class TrainEstimatorConfig(TrainConfig):
     #: minute-scale preset (2 epochs, 16 frames per episode, batch 16) for fields left at their defaults
     quick: bool = False
+    #: a named budget preset for fields left at their defaults (cpu: ~30 min pretrain → fine-tune on 2 cores)
+    budget: str | None = None
 
 
 def main(argv: list[str] | None = None):
     cfg = draccus.parse(TrainEstimatorConfig, args=argv)
+    if cfg.budget:
+        budget(cfg, cfg.budget)
     if cfg.quick:
         quick(cfg)
     torch.manual_seed(cfg.seed)
-    print(f"stage {cfg.stage}, {cfg.epochs} epochs, lr {cfg.lr or 'stage default'}, batch {cfg.batch_size}, "
+    steps = f"{cfg.max_steps} steps" if cfg.max_steps else f"{cfg.epochs} epochs"
+    print(f"stage {cfg.stage}, {steps}, lr {cfg.lr or 'stage default'}, batch {cfg.batch_size}, "
           f"frames/episode {cfg.frames_per_episode or 'all'}, stride {cfg.frame_stride} → {cfg.output_dir}")
     report = train(cfg)
     print(report.table())

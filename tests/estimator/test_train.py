@@ -263,6 +263,33 @@ def test_recipes_take_lerobot_style_flags(labelled, tmp_path, capsys, load_recip
     assert "vs labels" in text and "vs world truth" in text and "index" in text and "thumb" in text
 
 
+def test_warmup_then_cosine_over_the_remaining_steps():
+    # warm-up 1/4, 2/4, 3/4, 4/4 of the lr, then a cosine over the 6 steps left: 0.5 (1 + cos(pi k / 6))
+    got = [cosine_factor(s, 10, warmup=4) for s in range(11)]
+    assert got[:4] == pytest.approx([0.25, 0.5, 0.75, 1.0])
+    assert got[4:] == pytest.approx([1.0, 0.9330127, 0.75, 0.5, 0.25, 0.0669873, 0.0])
+
+
+def test_fixed_frames_and_onset_repeat(labelled):
+    ds = open_dataset(REPO_ID, labelled)
+    src = train_module._Source(ds, [0, 1, 2], train_module.LABEL_SAMPLE_KEYS)
+    onset = ds.columns([schema.LABEL_ONSET_KEY], [0, 1, 2])[schema.LABEL_ONSET_KEY] > 0.5
+    onset_frames = np.flatnonzero(onset.any(axis=1))  # the windows follow the episodes' frames in order
+    assert len(onset_frames), "the example session has contact onsets"
+    cfg = TrainConfig(frame_stride=7, fixed_frames=True, onset_repeat=2)
+    orders = [train_module._epoch_order([src], cfg, epoch) for epoch in (0, 1)]
+    assert sorted(orders[0]) == sorted(orders[1]) and orders[0] != orders[1]  # the same frames, a new order
+    free = [train_module._epoch_order([src], TrainConfig(frame_stride=7), epoch) for epoch in (0, 1, 2)]
+    assert len({tuple(sorted(o)) for o in free}) > 1  # without fixed_frames the stride's offset is redrawn
+    counts = np.bincount([i for _, i in orders[0]], minlength=len(src.windows))
+    extra = np.zeros_like(counts)
+    extra[onset_frames] = 2
+    strided = counts - extra  # what is left is the stride's draw: one frame in 7 per episode, once each
+    assert set(np.unique(strided)) <= {0, 1}
+    lengths = src.windows.episode_to - src.windows.episode_from
+    assert np.ceil(lengths / 7).sum() - len(lengths) <= strided.sum() <= np.ceil(lengths / 7).sum()
+
+
 def test_the_fused_optimizer_makes_the_plain_adamw_update():
     torch.manual_seed(0)
     a = torch.nn.Sequential(torch.nn.Linear(5, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
@@ -279,3 +306,30 @@ def test_the_fused_optimizer_makes_the_plain_adamw_update():
             opt.step()
     for p, q in zip(a.parameters(), b.parameters(), strict=True):
         torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
+
+
+def test_cpu_budget_preset_trains_a_tiny_model_end_to_end(labelled, tmp_path, load_recipe):
+    recipe = load_recipe("train_estimator")
+    flags = [f"--dataset.repo_id={REPO_ID}", f"--dataset.root={labelled}", "--variant=se_sh", "--device=cpu",
+             f"--output_dir={tmp_path / 'run'}", "--progress=false", "--val_fraction=0.34", "--budget=cpu"]
+    parsed = draccus_parse(recipe, flags)
+    train_module.budget(parsed, "cpu")
+    preset = train_module.BUDGETS["cpu"]["pretrain"]
+    assert (parsed.max_steps, parsed.warmup_steps, parsed.onset_repeat, parsed.fixed_frames) == (
+        preset["max_steps"], preset["warmup_steps"], preset["onset_repeat"], True)
+    # the preset with tiny sizes given on the command line (explicit flags win over the preset)
+    report = recipe.main([*flags, "--max_steps=5", "--warmup_steps=2", "--batch_size=4", "--frame_stride=30",
+                          "--stats_windows=12", "--val_frame_stride=10"])
+    state = json.loads((report.last_dir / STATE_FILE).read_text())
+    assert state["step"] == 5  # stopped at max_steps, inside an epoch if need be
+    lr = preset["lr"]
+    assert report.history[-1]["lr"] == pytest.approx(lr * cosine_factor(5, 5, 2), abs=1e-12) == 0.0
+    assert TactileEstimator.from_pretrained(str(report.best_dir)).stats.fitted
+    with pytest.raises(ValueError, match="budget"):
+        train_module.budget(TrainConfig(), "gpu-farm")
+
+
+def draccus_parse(recipe, flags):
+    import draccus
+
+    return draccus.parse(recipe.TrainEstimatorConfig, args=flags)

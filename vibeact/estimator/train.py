@@ -114,6 +114,16 @@ class TrainConfig:
     val_frame_stride: int = 1
     #: validate every n epochs (and always after the last)
     val_every: int = 1
+    #: the same training frames every epoch (the stride's offset and the per-episode draw fixed by the seed),
+    #: so that the feature cache serves every epoch after the first; off: a fresh draw per epoch
+    fixed_frames: bool = False
+    #: event-aware sampling: every frame with an onset label (any finger) is added this many times more per
+    #: epoch (onsets are 0.1-1 % of the frames; 0 = off)
+    onset_repeat: int = 0
+    #: stop after this many optimizer steps (the schedule spans them; None: epochs × steps per epoch)
+    max_steps: int | None = None
+    #: linear learning-rate warm-up over this many steps before the cosine decay
+    warmup_steps: int = 0
     #: windows of the training split used for the feature statistics
     stats_windows: int = 2048
     #: finetune: recompute the feature statistics on the fine-tune set instead of keeping the checkpoint's
@@ -213,8 +223,12 @@ def label_params(ds: VibeactDataset) -> tactile.TactileParams:
     return tactile.TactileParams()
 
 
-def cosine_factor(step: int, total: int) -> float:
-    """Cosine decay from 1 to 0 over ``total`` steps."""
+def cosine_factor(step: int, total: int, warmup: int = 0) -> float:
+    """Linear warm-up from 1/``warmup`` to 1 over ``warmup`` steps, then cosine decay from 1 to 0 over the
+    remaining ``total - warmup`` steps."""
+    if step < warmup:
+        return (step + 1) / warmup
+    step, total = step - warmup, total - warmup
     return 0.5 * (1.0 + math.cos(math.pi * min(step, total) / max(1, total)))
 
 
@@ -229,8 +243,14 @@ class _Source:
         self.ds = ds
         self.windows = AudioWindowDataset(ds, episodes, keys=keys)
 
-    def frames(self, rng: np.random.Generator, per_episode: int | None, stride: int) -> np.ndarray:
-        out = []
+    def onset_frames(self) -> np.ndarray:
+        """Window indices whose onset label is set for some finger."""
+        onset = self.windows._columns.get(schema.LABEL_ONSET_KEY)
+        return np.zeros(0, dtype=np.int64) if onset is None else np.flatnonzero((onset > 0.5).any(axis=1))
+
+    def frames(self, rng: np.random.Generator, per_episode: int | None, stride: int,
+               onset_repeat: int = 0) -> np.ndarray:
+        out = [np.tile(self.onset_frames(), onset_repeat)] if onset_repeat > 0 else []
         for a, b in zip(self.windows.episode_from, self.windows.episode_to, strict=True):
             idx = np.arange(a, b)
             if stride > 1:
@@ -266,8 +286,9 @@ def _batches(sources: list[_Source], order: list[tuple[int, int]], batch_size: i
 
 def _epoch_order(sources: list[_Source], cfg: TrainConfig, epoch: int) -> list[tuple[int, int]]:
     rng = _epoch_rng(cfg.seed, epoch)
+    pick = np.random.default_rng([cfg.seed, 20_000]) if cfg.fixed_frames else rng
     order = [(s, int(i)) for s, src in enumerate(sources)
-             for i in src.frames(rng, cfg.frames_per_episode, cfg.frame_stride)]
+             for i in src.frames(pick, cfg.frames_per_episode, cfg.frame_stride, cfg.onset_repeat)]
     perm = rng.permutation(len(order))
     return [order[i] for i in perm]
 
@@ -624,9 +645,12 @@ def train(cfg: TrainConfig) -> TrainReport:
     # optimizer and per-step cosine schedule
     lr = cfg.lr if cfg.lr is not None else DEFAULT_LR[cfg.stage]
     steps_per_epoch = math.ceil(len(_epoch_order(sources, cfg, 0)) / cfg.batch_size)
-    total_steps = steps_per_epoch * cfg.epochs
+    epochs, total_steps = cfg.epochs, steps_per_epoch * cfg.epochs
+    if cfg.max_steps is not None:
+        epochs, total_steps = math.ceil(cfg.max_steps / max(1, steps_per_epoch)), cfg.max_steps
     optimizer = make_optimizer(model, lr, cfg.weight_decay, device)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: cosine_factor(step, total_steps))
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda step: cosine_factor(step, total_steps, cfg.warmup_steps))
     loss_fn = TactileLoss()
     precision = resolve_precision(cfg.precision, device)
     cache = FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features else None
@@ -641,16 +665,18 @@ def train(cfg: TrainConfig) -> TrainReport:
     from tqdm.auto import tqdm
 
     samples_done, train_seconds, val_frames = 0, 0.0, 0
-    end_epoch = cfg.epochs if cfg.stop_after is None else min(cfg.epochs, start_epoch + cfg.stop_after)
+    end_epoch = epochs if cfg.stop_after is None else min(epochs, start_epoch + cfg.stop_after)
     for epoch in range(start_epoch, end_epoch):
         torch.manual_seed(cfg.seed * 100_003 + epoch)
         order = _epoch_order(sources, cfg, epoch)
         t0 = time.perf_counter()
         loss_sum, n = 0.0, 0
         bar = tqdm(_batches(sources, order, cfg.batch_size, cache, model.features, device),
-                   total=math.ceil(len(order) / cfg.batch_size), desc=f"{cfg.stage} epoch {epoch + 1}/{cfg.epochs}",
+                   total=math.ceil(len(order) / cfg.batch_size), desc=f"{cfg.stage} epoch {epoch + 1}/{epochs}",
                    disable=not cfg.progress, leave=False)
         for batch in bar:
+            if scheduler.last_epoch >= total_steps:  # max_steps reached inside the last epoch
+                break
             batch = _to(batch, device)
             loss = loss_fn(network(model, batch, precision, device), batch)["loss"]
             optimizer.zero_grad(set_to_none=True)
@@ -664,7 +690,7 @@ def train(cfg: TrainConfig) -> TrainReport:
         samples_done, train_seconds = samples_done + n, train_seconds + dt
         row = {"epoch": epoch + 1, "lr": float(scheduler.get_last_lr()[0]), "train_loss": loss_sum / max(1, n),
                "train_frames": n, "seconds": dt, "samples_per_s": n / max(dt, 1e-9)}
-        if val_eps and ((epoch + 1) % cfg.val_every == 0 or epoch + 1 == cfg.epochs):
+        if val_eps and ((epoch + 1) % cfg.val_every == 0 or epoch + 1 == epochs):
             ev = evaluate_all(model, val_ds, val_eps, frame_stride=cfg.val_frame_stride, batch_size=cfg.batch_size,
                               device=device, threshold=cfg.threshold, tolerance=cfg.onset_tolerance,
                               progress=cfg.progress, precision=precision, feature_cache=val_cache)
@@ -697,6 +723,32 @@ def train(cfg: TrainConfig) -> TrainReport:
 
 #: The minute-scale preset of ``--quick`` (applied to the fields still at their defaults).
 QUICK = {"epochs": 2, "frames_per_episode": 16, "batch_size": 16, "stats_windows": 128, "val_frame_stride": 10}
+
+
+#: Named training budgets (``--budget=NAME``), per stage, applied to the fields still at their defaults. ``cpu``:
+#: pretrain → fine-tune of the full ie_ih model in about 30 minutes on 2 CPU cores (docs/estimator.md,
+#: "CPU budget"): a fixed pool of every 20th (pretrain) / 10th (fine-tune) frame so the feature cache serves
+#: every epoch after the first, onset frames added twice (pretrain) / once (fine-tune), a linear warm-up and the
+#: cosine schedule over the real number of steps (200 / 100 at batch 64), validation on every 10th / 4th
+#: frame after each epoch; higher learning rates than the paper's 100-epoch ones.
+BUDGETS = {
+    "cpu": {
+        "pretrain": {"max_steps": 200, "warmup_steps": 20, "lr": 1e-3, "frame_stride": 20, "fixed_frames": True,
+                     "onset_repeat": 2, "val_frame_stride": 10, "stats_windows": 1024},
+        "finetune": {"max_steps": 100, "warmup_steps": 10, "lr": 3e-4, "frame_stride": 10, "fixed_frames": True,
+                     "onset_repeat": 1, "val_frame_stride": 4},
+        "joint": {"max_steps": 300, "warmup_steps": 20, "lr": 1e-3, "frame_stride": 20, "fixed_frames": True,
+                  "onset_repeat": 2, "val_frame_stride": 4, "stats_windows": 1024},
+    },
+}
+
+
+def budget(cfg, name: str):
+    """Apply the stage's preset of the named budget (:data:`BUDGETS`) to the fields of ``cfg`` still at their
+    defaults; returns ``cfg``."""
+    if name not in BUDGETS:
+        raise ValueError(f"budget {name!r}: expected one of {sorted(BUDGETS)}")
+    return quick(cfg, BUDGETS[name][cfg.stage])
 
 
 def quick(cfg, preset: dict | None = None):
