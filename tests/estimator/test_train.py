@@ -333,3 +333,19 @@ def draccus_parse(recipe, flags):
     import draccus
 
     return draccus.parse(recipe.TrainEstimatorConfig, args=flags)
+
+
+def test_cpu_budget_recipe_runs_end_to_end(labelled, tmp_path, load_recipe):
+    """recipes/cpu_budget.py --quick: pretrain, fine-tune, probe and a table with every row (the example
+    session stands in for all three sets: the world-B rows only have to be there)."""
+    recipe = load_recipe("cpu_budget")
+    data = [f"--{name}.repo_id={REPO_ID}" for name in ("fixed", "moving", "world_b")]
+    data += [f"--{name}.root={labelled}" for name in ("fixed", "moving", "world_b")]
+    result = recipe.main([*data, f"--output_dir={tmp_path / 'cpu'}", "--progress=false", "--quick=true",
+                          "--test_fraction=0.34"])
+    assert len(result["test_episodes"]) == 1  # one of the three episodes held out
+    assert [h["lr"] for h in result["finetune_history"]][-1] == 0.0  # the schedule ran to its end
+    got = {(r["episodes"].split()[0], r["model"], r["vs"]) for r in result["rows"]}
+    assert got == {(s, m, v) for s in ("A", "B") for m in ("network", "probe") for v in ("truth", "labels")}
+    assert json.loads((tmp_path / "cpu" / "results.json").read_text())["rows"] == result["rows"]
+
