@@ -19,7 +19,7 @@ deployment loop does), in the same run. Training throughput: forward + backward 
 :class:`~vibeact.estimator.losses.TactileLoss`, using all CPUs of this machine (threads as torch sets them), for
 today's path (float32, features computed every step) and the training loop's new ones (cached features,
 bfloat16 autocast where the CPU has native bf16), stepping in turn, with their ratios to today's
-(``--training-only`` prints just these rows).
+(``--training-only`` prints just these rows; ``--solo`` times each path alone instead of round robin).
 """
 
 from __future__ import annotations
@@ -178,7 +178,8 @@ def training_flops_per_window(model: TactileEstimator) -> float:
 
 
 def matmul_rate(n: int = 1536, reps: int = 4) -> float:
-    """FLOP/s of a float32 (n × n) @ (n × n) matmul with torch's threads: what this CPU's BLAS sustains."""
+    """FLOP/s of a float32 (n × n) @ (n × n) matmul with torch's threads: a reference rate of this CPU's BLAS
+    at the moment (on a shared machine it moves with the load)."""
     a, b = torch.randn(n, n), torch.randn(n, n)
     a @ b
     t0 = time.perf_counter()
@@ -187,10 +188,14 @@ def matmul_rate(n: int = 1536, reps: int = 4) -> float:
     return 2 * n ** 3 * reps / (time.perf_counter() - t0)
 
 
-def training_throughput(model: TactileEstimator, batches: int) -> list[tuple[str, float]]:
+def training_throughput(model: TactileEstimator, batches: int,
+                        solo: bool = False) -> list[tuple[str, float]]:
     """Windows/s of one training step (forward + backward + AdamW, batch 64) per path of
     :data:`TRAINING_PATHS`, the paths stepping in turn (round robin) so that a shared machine's load falls on
-    all of them alike; medians over ``batches`` steps after one warm-up step each."""
+    all of them alike; medians over ``batches`` steps after one warm-up step each. ``solo``: each path alone
+    instead, 3 warm-up steps and then ``batches`` consecutive timed steps, one path after the other (what a
+    training run does; no protection against a load that changes between paths). On a shared machine the
+    load of other users moves every row (the same path has measured 14 and 75 windows/s minutes apart)."""
     from vibeact.estimator.train import AMPLITUDE, LOGMEL, make_optimizer, network
 
     torch.set_num_threads(len(os.sched_getaffinity(0)))
@@ -216,15 +221,23 @@ def training_throughput(model: TactileEstimator, batches: int) -> list[tuple[str
         opt = (make_optimizer(m, 3e-4, 0.01, device) if fused
                else torch.optim.AdamW(m.parameters(), lr=3e-4, foreach=False))
         runs.append((label, precision, cached if use_cache else raw, m, opt, []))
-    for i in range(batches + 1):
+    def step(precision: str, batch: dict, m: TactileEstimator, opt: torch.optim.Optimizer) -> float:
+        t0 = time.perf_counter()
+        loss = loss_fn(network(m, batch, precision, device), batch)["loss"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        return time.perf_counter() - t0
+
+    if solo:
         for _, precision, batch, m, opt, ts in runs:
-            t0 = time.perf_counter()
-            loss = loss_fn(network(m, batch, precision, device), batch)["loss"]
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            if i:
-                ts.append(time.perf_counter() - t0)
+            ts.extend([step(precision, batch, m, opt) for _ in range(batches + 3)][3:])
+    else:
+        for i in range(batches + 1):
+            for _, precision, batch, m, opt, ts in runs:
+                t = step(precision, batch, m, opt)
+                if i:
+                    ts.append(t)
     return [(label, 64 / float(np.median(ts))) for label, _, _, _, _, ts in runs]
 
 
@@ -238,6 +251,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="alternating runs of --against")
     ap.add_argument("--training-only", action="store_true", help="only the training-throughput rows")
     ap.add_argument("--batches", type=int, default=None, help="timed training steps per path (default 8, 3 quick)")
+    ap.add_argument("--solo", action="store_true",
+                    help="time each training path alone (consecutive steps) instead of round robin")
     args = ap.parse_args()
     seconds = 2.0 if args.quick else 6.0
     warmup = 20
@@ -328,19 +343,22 @@ def main() -> None:
 
 def print_training(model: TactileEstimator, args) -> None:
     batches = args.batches or (3 if args.quick else 8)
+    load0 = os.getloadavg()[0]
     rate0 = matmul_rate()
-    rows = training_throughput(model, batches)
+    rows = training_throughput(model, batches, solo=args.solo)
     rate = 0.5 * (rate0 + matmul_rate())
     flops = training_flops_per_window(model)
     n = len(os.sched_getaffinity(0))
     print(f"\ntraining throughput (forward + backward + AdamW, batch 64, ie_ih, {n} CPUs, {batches} steps per path, "
-          "paths in turn; the loop's path: recipes/train_estimator.py --precision=auto --cache_features=true)")
+          f"{'each path alone' if args.solo else 'paths in turn'}; the loop's path: recipes/train_estimator.py "
+          "--precision=auto --cache_features=true)")
     base = rows[0][1]
     for label, tput in rows:
-        print(f"  {label:<42} {tput:8.1f} windows/s  {tput / base:5.2f}x today's")
-    print(f"  roof: {flops / 1e9:.2f} GFLOP per window (forward + backward); float32 matmul here sustains "
-          f"{rate / 1e9:.1f} GFLOP/s (before and after the rows) -> at most {rate / flops:.1f} windows/s")
-    print(f"  {os.getloadavg()[0]:.2f} load average (1 min) at the end")
+        print(f"  {label:<42} {tput:8.1f} windows/s  {tput / base:5.2f}x today's  {tput * flops / 1e9:6.1f} GFLOP/s")
+    print(f"  {flops / 1e9:.2f} GFLOP per window (forward + backward, FlopCounterMode); for reference a float32 "
+          f"1536x1536 matmul ran at {rate / 1e9:.1f} GFLOP/s (mean of before and after the rows; not a ceiling: "
+          f"{rate / flops:.1f} windows/s at that rate)")
+    print(f"  load average (1 min): {load0:.2f} at the start, {os.getloadavg()[0]:.2f} at the end")
 
 
 if __name__ == "__main__":
