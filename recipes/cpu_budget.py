@@ -51,6 +51,8 @@ class CpuBudgetConfig:
     budget: str = "cpu"
     variant: str = "ie_ih"
     seed: int = 0
+    #: positive-class weight of the slip BCE in both stages (None: the paper's 0.5)
+    slip_pos_weight: float | None = None
     test_fraction: float = 0.2
     test_seed: int = 0
     #: score every k-th frame of the test episodes (onset tolerance ±1 frame of that series)
@@ -70,7 +72,8 @@ QUICK = {"max_steps": 3, "warmup_steps": 1, "batch_size": 8, "stats_windows": 32
 def stage_config(cfg: CpuBudgetConfig, stage: str, test: list[int], **kw) -> TrainConfig:
     tc = TrainConfig(stage=stage, variant=cfg.variant, seed=cfg.seed, output_dir=str(Path(cfg.output_dir) / stage),
                      audio_cache_dir=str(default_cache_dir(Path(cfg.output_dir) / stage)), test_episodes=test,
-                     test_dataset=cfg.moving, resume=cfg.resume, progress=cfg.progress, **kw)
+                     test_dataset=cfg.moving, resume=cfg.resume, progress=cfg.progress,
+                     slip_pos_weight=cfg.slip_pos_weight, **kw)
     if cfg.quick:
         for name, value in QUICK.items():
             setattr(tc, name, value)

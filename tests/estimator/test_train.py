@@ -349,3 +349,15 @@ def test_cpu_budget_recipe_runs_end_to_end(labelled, tmp_path, load_recipe):
     assert got == {(s, m, v) for s in ("A", "B") for m in ("network", "probe") for v in ("truth", "labels")}
     assert json.loads((tmp_path / "cpu" / "results.json").read_text())["rows"] == result["rows"]
 
+
+
+def test_slip_pos_weight_scales_the_slip_term_of_slipping_frames():
+    """At logit 0 a frame's BCE is log 2 (by hand); a slipping frame's is weighted by slip_pos_weight, a
+    non-slipping one is not: the paper's 0.5 unless the config sets it."""
+    out = {"onset_logit": torch.zeros(2, 4), "slip_logit": torch.zeros(2, 4), "magnitude": torch.zeros(2, 4)}
+    batch = {schema.LABEL_ONSET_KEY: torch.zeros(2, 4), schema.LABEL_SLIP_SPEED_KEY: torch.zeros(2, 4),
+             schema.LABEL_SLIP_KEY: torch.tensor([[1.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]])}
+    log2 = float(np.log(2.0))
+    for weight, expected in ((None, [0.5, 0.75, 1.0, 1.0]), (10.0, [10.0, 5.5, 1.0, 1.0])):
+        slip = train_module.training_loss(TrainConfig(slip_pos_weight=weight)).terms(out, batch)["slip"]
+        np.testing.assert_allclose(slip.numpy(), np.array(expected) * log2, rtol=1e-6)

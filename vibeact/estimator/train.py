@@ -61,7 +61,7 @@ from vibeact.audio.features import FeatureStats, compute_feature_stats
 from vibeact.data.dataset import VibeactDataset, open_dataset
 from vibeact.data.training import AudioWindowDataset, split_episodes
 from vibeact.errors import VibeactDataError
-from vibeact.estimator.losses import TactileLoss
+from vibeact.estimator.losses import LossWeights, TactileLoss
 from vibeact.estimator.model import VARIANTS, TactileEstimator
 from vibeact.metrics import FingerScores, fmt, rising_edges, score_table, selection_score, summarize
 
@@ -120,6 +120,9 @@ class TrainConfig:
     #: event-aware sampling: every frame with an onset label (any finger) is added this many times more per
     #: epoch (onsets are 0.1-1 % of the frames; 0 = off)
     onset_repeat: int = 0
+    #: positive-class weight of the slip BCE (None: the paper's 0.5); a short run on data with 1-10 % slipping
+    #: frames needs more to lift the slip logits above 0 (docs/estimator.md, "CPU budget")
+    slip_pos_weight: float | None = None
     #: stop after this many optimizer steps (the schedule spans them; None: epochs × steps per epoch)
     max_steps: int | None = None
     #: linear learning-rate warm-up over this many steps before the cosine decay
@@ -304,6 +307,13 @@ PRECISIONS = ("auto", "float32", "bfloat16")
 #: mantissa bits, 0.4 % per rounding); tested in tests/estimator/test_train.py.
 BF16_BOUND = {"relative": 0.02}
 LOGMEL, AMPLITUDE = "features.logmel", "features.amplitude"
+
+
+def training_loss(cfg: TrainConfig) -> TactileLoss:
+    """The training loss: the paper's weights, with ``cfg.slip_pos_weight`` where it is set."""
+    if cfg.slip_pos_weight is None:
+        return TactileLoss()
+    return TactileLoss(LossWeights(slip_pos_weight=cfg.slip_pos_weight))
 
 
 def make_optimizer(model: torch.nn.Module, lr: float, weight_decay: float,
@@ -651,7 +661,7 @@ def train(cfg: TrainConfig) -> TrainReport:
     optimizer = make_optimizer(model, lr, cfg.weight_decay, device)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda step: cosine_factor(step, total_steps, cfg.warmup_steps))
-    loss_fn = TactileLoss()
+    loss_fn = training_loss(cfg)
     precision = resolve_precision(cfg.precision, device)
     cache = FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features else None
     val_cache = FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features else None
