@@ -51,6 +51,7 @@ PATHS = {  # name: (arch, vec, precision, PointNet forward)
     "dup": (PolicyArch(), "workers", "auto", "dup"),
     "after": (PolicyArch(), "workers", "auto", "winners"),
     "after-bf16": (PolicyArch(), "workers", "bf16", "winners"),
+    "after-fp32": (PolicyArch(), "workers", "fp32", "winners"),
     "after-dummy": (PolicyArch(), "dummy", "auto", "winners"),
 }
 _new_forward = pointnet.PointNet.forward
