@@ -53,6 +53,9 @@ class CpuBudgetConfig:
     seed: int = 0
     #: positive-class weight of the slip BCE in both stages (None: the paper's 0.5)
     slip_pos_weight: float | None = None
+    #: optimizer steps of each stage instead of the budget's (None: the preset's)
+    pretrain_steps: int | None = None
+    finetune_steps: int | None = None
     test_fraction: float = 0.2
     test_seed: int = 0
     #: score every k-th frame of the test episodes (onset tolerance ±1 frame of that series)
@@ -77,7 +80,11 @@ def stage_config(cfg: CpuBudgetConfig, stage: str, test: list[int], **kw) -> Tra
     if cfg.quick:
         for name, value in QUICK.items():
             setattr(tc, name, value)
-    return budget(tc, cfg.budget)
+    tc = budget(tc, cfg.budget)
+    steps = {"pretrain": cfg.pretrain_steps, "finetune": cfg.finetune_steps}.get(stage)
+    if steps is not None:
+        tc.max_steps = steps
+    return tc
 
 
 def row(name: str, ev: Evaluation, reference: str) -> dict:
