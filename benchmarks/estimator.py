@@ -218,7 +218,7 @@ def training_throughput(model: TactileEstimator, batches: int,
         m = TactileEstimator("ie_ih", stats=model.stats).train()
         for enc in m.encoders:
             enc.channels_last = channels_last
-        opt = (make_optimizer(m, 3e-4, 0.01, device) if fused
+        opt = (make_optimizer(m, 3e-4, 0.01) if fused
                else torch.optim.AdamW(m.parameters(), lr=3e-4, foreach=False))
         runs.append((label, precision, cached if use_cache else raw, m, opt, []))
     def step(precision: str, batch: dict, m: TactileEstimator, opt: torch.optim.Optimizer) -> float:

@@ -295,7 +295,7 @@ def test_the_fused_optimizer_makes_the_plain_adamw_update():
     a = torch.nn.Sequential(torch.nn.Linear(5, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
     b = torch.nn.Sequential(torch.nn.Linear(5, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
     b.load_state_dict(a.state_dict())
-    fused = train_module.make_optimizer(a, 1e-2, 0.01, torch.device("cpu"))
+    fused = train_module.make_optimizer(a, 1e-2, 0.01)
     assert fused.defaults["fused"]  # this torch has the CPU kernel: the comparison is not plain against plain
     plain = torch.optim.AdamW(b.parameters(), lr=1e-2, weight_decay=0.01, foreach=False)
     x = torch.randn(16, 5)

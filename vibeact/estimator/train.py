@@ -316,9 +316,8 @@ def training_loss(cfg: TrainConfig) -> TactileLoss:
     return TactileLoss(LossWeights(slip_pos_weight=cfg.slip_pos_weight))
 
 
-def make_optimizer(model: torch.nn.Module, lr: float, weight_decay: float,
-                   device: torch.device) -> torch.optim.Optimizer:
-    """AdamW, its fused kernel where this torch has one for the device (one pass over all parameters instead
+def make_optimizer(model: torch.nn.Module, lr: float, weight_decay: float) -> torch.optim.Optimizer:
+    """AdamW, its fused kernel where this torch has one for the parameters' device (one pass over all parameters instead
     of about ten small ops per parameter tensor; the same update)."""
     try:
         return torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay, fused=True)
@@ -436,6 +435,7 @@ def evaluate_all(
     progress: bool = False,
     precision: str = "float32",
     feature_cache: FeatureCache | None = None,
+    loss: TactileLoss | None = None,
 ) -> Evaluation:
     """Predict every ``frame_stride``-th frame of each episode and score it against labels and truth.
 
@@ -443,7 +443,8 @@ def evaluate_all(
     scored is the magnitude head clipped to ``[0, m_max]`` on the reference's slipping frames. The truth goes
     through :func:`vibeact.tactile.legacy_vector` with the label run's tactile parameters (as
     :mod:`vibeact.clone.quality` does). ``precision`` as in :class:`TrainConfig`; ``feature_cache`` (training's
-    validation: the same episodes and stride every call) keeps the windows' features between calls.
+    validation: the same episodes and stride every call) keeps the windows' features between calls; ``loss``
+    (default: the paper's weights) is the loss reported, training's own during validation.
     """
     device = torch.device(device)
     precision = resolve_precision(precision, device)
@@ -452,7 +453,7 @@ def evaluate_all(
     keys = (*LABEL_SAMPLE_KEYS, *(schema.TRUTH_KEYS if has_truth else ()))
     windows = AudioWindowDataset(dataset, episodes, keys=keys)
     params = label_params(dataset)
-    loss_fn = TactileLoss()
+    loss_fn = loss if loss is not None else TactileLoss()
     labels = [FingerScores() for _ in schema.FINGERS]
     truth = [FingerScores() for _ in schema.FINGERS] if has_truth else None
     was_training = model.training
@@ -658,7 +659,7 @@ def train(cfg: TrainConfig) -> TrainReport:
     epochs, total_steps = cfg.epochs, steps_per_epoch * cfg.epochs
     if cfg.max_steps is not None:
         epochs, total_steps = math.ceil(cfg.max_steps / max(1, steps_per_epoch)), cfg.max_steps
-    optimizer = make_optimizer(model, lr, cfg.weight_decay, device)
+    optimizer = make_optimizer(model, lr, cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda step: cosine_factor(step, total_steps, cfg.warmup_steps))
     loss_fn = training_loss(cfg)
@@ -703,7 +704,8 @@ def train(cfg: TrainConfig) -> TrainReport:
         if val_eps and ((epoch + 1) % cfg.val_every == 0 or epoch + 1 == epochs):
             ev = evaluate_all(model, val_ds, val_eps, frame_stride=cfg.val_frame_stride, batch_size=cfg.batch_size,
                               device=device, threshold=cfg.threshold, tolerance=cfg.onset_tolerance,
-                              progress=cfg.progress, precision=precision, feature_cache=val_cache)
+                              progress=cfg.progress, precision=precision, feature_cache=val_cache,
+                              loss=loss_fn)
             val_frames = ev.frames
             row.update({"val_loss": ev.loss, **ev.means(ev.labels), "score": ev.score()})
             if ev.truth is not None:
