@@ -40,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from vibeact import schema  # noqa: E402
 from vibeact.audio.features import compute_feature_stats  # noqa: E402
 from vibeact.estimator import TactileEstimator, TactileLoss  # noqa: E402
+from vibeact.estimator.model import Dropout  # noqa: E402
 from vibeact.estimator.streaming import StreamingEstimator, bf16_matmul_is_fast  # noqa: E402
 
 STEP = round(schema.AUDIO_SAMPLE_RATE * schema.CONTROL_DT)  # 720 samples per control step
@@ -156,12 +157,15 @@ def fold_bn_model(model: TactileEstimator) -> TactileEstimator:
     return m
 
 
-#: Training paths timed side by side: (label, precision, features cached, channels-last convs, fused AdamW).
-TRAINING_PATHS = (("today: float32, features every step", "float32", False, False, False),
-                  ("float32, cached features", "float32", True, False, False),
-                  ("new: cached, channels-last, fused AdamW", "float32", True, True, True),
-                  ("bfloat16 autocast, features every step", "bfloat16", False, False, False),
-                  ("bfloat16, cached, channels-last, fused", "bfloat16", True, True, True))
+#: Training paths timed side by side: (label, precision, features cached, channels-last convs, fused AdamW,
+#: the estimator's dropout mask instead of torch's Bernoulli sampler).
+TRAINING_PATHS = (("today: float32, features every step", "float32", False, False, False, False),
+                  ("float32, cached features", "float32", True, False, False, False),
+                  ("float32, cached, channels-last, fused", "float32", True, True, True, False),
+                  ("new float32: + dropout mask", "float32", True, True, True, True),
+                  ("bfloat16 autocast, features every step", "bfloat16", False, False, False, False),
+                  ("bfloat16, cached, channels-last, fused", "bfloat16", True, True, True, False),
+                  ("new bfloat16: + dropout mask", "bfloat16", True, True, True, True))
 
 
 def training_flops_per_window(model: TactileEstimator) -> float:
@@ -211,13 +215,16 @@ def training_throughput(model: TactileEstimator, batches: int,
     cached = {LOGMEL: logmel, AMPLITUDE: amp, **labels}  # what the feature cache hands the loop
     loss_fn = TactileLoss()
     runs = []
-    for label, precision, use_cache, channels_last, fused in TRAINING_PATHS:
+    for label, precision, use_cache, channels_last, fused, fast_mask in TRAINING_PATHS:
         if precision == "bfloat16" and not bf16_matmul_is_fast():
             continue
         torch.manual_seed(0)
         m = TactileEstimator("ie_ih", stats=model.stats).train()
         for enc in m.encoders:
             enc.channels_last = channels_last
+        for mod in m.modules():
+            if isinstance(mod, Dropout):
+                mod.fast_mask = fast_mask
         opt = (make_optimizer(m, 3e-4, 0.01) if fused
                else torch.optim.AdamW(m.parameters(), lr=3e-4, foreach=False))
         runs.append((label, precision, cached if use_cache else raw, m, opt, []))

@@ -52,3 +52,19 @@ def test_a_trained_checkpoint_loads_with_either_layout(tmp_path):
         got = loaded(x)
     for k in want:
         torch.testing.assert_close(got[k], want[k], rtol=1e-4, atol=1e-6)
+
+
+def test_every_conv_block_runs_channels_last():
+    """The one-channel log-mel is NCHW and NHWC at once; unless it gets NHWC strides the first conv's output,
+    and so every block after it, comes out NCHW and the layout choice does nothing."""
+    fast, ref = _pair("ie_ih")
+    seen: dict[str, list[bool]] = {"fast": [], "ref": []}
+    for name, model in (("fast", fast), ("ref", ref)):
+        for block in model.encoders[0].conv:
+            block[0].register_forward_hook(
+                lambda mod, inp, out, k=name: seen[k].append(
+                    out.is_contiguous(memory_format=torch.channels_last) and not out.is_contiguous()))
+        with torch.no_grad():
+            model.eval().from_features(torch.randn(3, 8, 19, 64), torch.randn(3, 8, 4))
+    assert seen["fast"] == [True, True, True]
+    assert seen["ref"] == [False, False, False]

@@ -89,6 +89,41 @@ class Architecture:
 
 # ── building blocks ────────────────────────────────────────────────────────────────────────────────────
 
+#: keep masks are drawn in 16-bit lanes: the drop probability is ``p`` rounded to a multiple of 2**-16
+_LANE = 1 << 16
+
+
+def keep_mask(x: torch.Tensor, p: float) -> tuple[torch.Tensor, float]:
+    """A boolean keep mask shaped and laid out like ``x`` (each element kept independently with probability
+    ``q`` = ``1 - p`` rounded to a multiple of 2**-16), and ``q``. Drawn from torch's generator, four elements
+    per 64-bit random word."""
+    kept = min(max(round((1.0 - p) * _LANE), 1), _LANE - 1)
+    words = torch.empty((x.numel() + 3) // 4, dtype=torch.int64, device=x.device).random_(-(1 << 63), None)
+    keep = words.view(torch.int16)[: x.numel()] < kept - _LANE // 2
+    if x.dim() == 4 and not x.is_contiguous() and x.is_contiguous(memory_format=torch.channels_last):
+        n, c, h, w = x.shape
+        return keep.view(n, h, w, c).permute(0, 3, 1, 2), kept / _LANE
+    return keep.view(x.shape), kept / _LANE
+
+
+class Dropout(nn.Dropout):
+    """Element-wise dropout, ``nn.Dropout``'s maths (zero with probability ``p``, scale the rest by 1 / (1 - p))
+    with the mask of :func:`keep_mask`: torch's Bernoulli sampler was a quarter of a CPU training step
+    (``docs/estimator.md``, "Throughput"). Outside training, or at ``p = 0``, the identity."""
+
+    #: False: torch's own sampler (``nn.Dropout``), for the benchmark's baseline rows
+    fast_mask: bool = True
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0.0:
+            return x
+        if not self.fast_mask:
+            return super().forward(x)
+        if self.p == 1.0:
+            return x * 0.0
+        keep, q = keep_mask(x, self.p)
+        return x * (keep.to(x.dtype) * (1.0 / q))
+
 
 class ConvBlock(nn.Sequential):
     """3×3 conv, BatchNorm, ReLU, frequency-only max-pool (1, 2), dropout: (N, Cin, T, F) → (N, Cout, T, F/2)."""
@@ -99,7 +134,7 @@ class ConvBlock(nn.Sequential):
             nn.BatchNorm2d(cout),
             nn.ReLU(inplace=True),
             nn.MaxPool2d((1, 2)),
-            nn.Dropout(dropout),
+            Dropout(dropout),
         )
 
 
@@ -111,7 +146,7 @@ class TemporalBlock(nn.Sequential):
             nn.Conv1d(cin, cout, kernel, padding=kernel // 2),
             nn.BatchNorm1d(cout),
             nn.ReLU(inplace=True),
-            nn.Dropout(dropout),
+            Dropout(dropout),
         )
 
 
@@ -128,6 +163,15 @@ class AttentionPool(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.einsum("nct,nt->nc", x, self.weights(x))
+
+
+def _as_channels_last(x: torch.Tensor) -> torch.Tensor:
+    """``x`` (N, C, H, W) with channels-last strides. A one-channel tensor is contiguous in both layouts and
+    ``contiguous(memory_format=channels_last)`` leaves its NCHW strides, which make the first conv (and so every
+    layer after it) run NCHW: such a tensor is given the NHWC strides as a view."""
+    if x.shape[1] == 1 and x.is_contiguous():
+        return x.as_strided(x.shape, (x.stride(0), 1, x.stride(2), x.stride(3)))
+    return x.contiguous(memory_format=torch.channels_last)
 
 
 class MicrophoneEncoder(nn.Module):
@@ -154,7 +198,7 @@ class MicrophoneEncoder(nn.Module):
     def sequence(self, x: torch.Tensor) -> torch.Tensor:
         """Per-step features before attention pooling: (N, 1, T, F) → (N, 128, T)."""
         if self.channels_last:
-            x = x.contiguous(memory_format=torch.channels_last)
+            x = _as_channels_last(x)
         return self.temporal(self.mel_pool(self.conv(x)).squeeze(-1).contiguous())
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
