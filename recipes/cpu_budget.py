@@ -51,7 +51,7 @@ class CpuBudgetConfig:
     budget: str = "cpu"
     variant: str = "ie_ih"
     seed: int = 0
-    #: positive-class weight of the slip BCE in both stages (None: the paper's 0.5)
+    #: positive-class weight of the slip BCE in both stages (None: the budget's; 0.5 is the paper's)
     slip_pos_weight: float | None = None
     #: optimizer steps of each stage instead of the budget's (None: the preset's)
     pretrain_steps: int | None = None

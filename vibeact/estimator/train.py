@@ -741,16 +741,18 @@ QUICK = {"epochs": 2, "frames_per_episode": 16, "batch_size": 16, "stats_windows
 #: pretrain → fine-tune of the full ie_ih model in about 30 minutes on 2 CPU cores (docs/estimator.md,
 #: "CPU budget"): a fixed pool of every 20th (pretrain) / 10th (fine-tune) frame so the feature cache serves
 #: every epoch after the first, onset frames added twice (pretrain) / once (fine-tune), a linear warm-up and the
-#: cosine schedule over the real number of steps (200 / 100 at batch 64), validation on every 10th / 4th
-#: frame after each epoch; higher learning rates than the paper's 100-epoch ones.
+#: cosine schedule over the real number of steps (800 / 400 at batch 64), validation on every 10th / 4th
+#: frame after each epoch; higher learning rates than the paper's 100-epoch ones; slip positives weighted 10
+#: (the paper's 0.5 leaves the slip logits below 0 at these step counts; the weight and the step counts are the
+#: best validation score of three configurations, docs/results.md).
 BUDGETS = {
     "cpu": {
-        "pretrain": {"max_steps": 200, "warmup_steps": 20, "lr": 1e-3, "frame_stride": 20, "fixed_frames": True,
-                     "onset_repeat": 2, "val_frame_stride": 10, "stats_windows": 1024},
-        "finetune": {"max_steps": 100, "warmup_steps": 10, "lr": 3e-4, "frame_stride": 10, "fixed_frames": True,
-                     "onset_repeat": 1, "val_frame_stride": 4},
-        "joint": {"max_steps": 300, "warmup_steps": 20, "lr": 1e-3, "frame_stride": 20, "fixed_frames": True,
-                  "onset_repeat": 2, "val_frame_stride": 4, "stats_windows": 1024},
+        "pretrain": {"max_steps": 800, "warmup_steps": 20, "lr": 1e-3, "frame_stride": 20, "fixed_frames": True,
+                     "onset_repeat": 2, "val_frame_stride": 10, "stats_windows": 1024, "slip_pos_weight": 10.0},
+        "finetune": {"max_steps": 400, "warmup_steps": 10, "lr": 3e-4, "frame_stride": 10, "fixed_frames": True,
+                     "onset_repeat": 1, "val_frame_stride": 4, "slip_pos_weight": 10.0},
+        "joint": {"max_steps": 1200, "warmup_steps": 20, "lr": 1e-3, "frame_stride": 20, "fixed_frames": True,
+                  "onset_repeat": 2, "val_frame_stride": 4, "stats_windows": 1024, "slip_pos_weight": 10.0},
     },
 }
 
