@@ -25,6 +25,7 @@ import draccus
 import numpy as np
 
 from vibeact.data.training import AudioWindowDataset, split_episodes
+from vibeact.estimator.augment import AugmentConfig
 from vibeact.estimator.model import TactileEstimator
 from vibeact.estimator.probe import fit_probe
 from vibeact.estimator.train import (
@@ -56,6 +57,8 @@ class CpuBudgetConfig:
     #: optimizer steps of each stage instead of the budget's (None: the preset's)
     pretrain_steps: int | None = None
     finetune_steps: int | None = None
+    #: ManiWAV-style augmentation in both stages (off: the paper; docs/estimator.md, "Augmentation")
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
     test_fraction: float = 0.2
     test_seed: int = 0
     #: score every k-th frame of the test episodes (onset tolerance ±1 frame of that series)
@@ -76,7 +79,7 @@ def stage_config(cfg: CpuBudgetConfig, stage: str, test: list[int], **kw) -> Tra
     tc = TrainConfig(stage=stage, variant=cfg.variant, seed=cfg.seed, output_dir=str(Path(cfg.output_dir) / stage),
                      audio_cache_dir=str(default_cache_dir(Path(cfg.output_dir) / stage)), test_episodes=test,
                      test_dataset=cfg.moving, resume=cfg.resume, progress=cfg.progress,
-                     slip_pos_weight=cfg.slip_pos_weight, **kw)
+                     slip_pos_weight=cfg.slip_pos_weight, augment=cfg.augment, **kw)
     if cfg.quick:
         for name, value in QUICK.items():
             setattr(tc, name, value)

@@ -361,3 +361,42 @@ def test_slip_pos_weight_scales_the_slip_term_of_slipping_frames():
     for weight, expected in ((None, [0.5, 0.75, 1.0, 1.0]), (10.0, [10.0, 5.5, 1.0, 1.0])):
         slip = train_module.training_loss(TrainConfig(slip_pos_weight=weight)).terms(out, batch)["slip"]
         np.testing.assert_allclose(slip.numpy(), np.array(expected) * log2, rtol=1e-6)
+
+
+def test_augmentation_feeds_augmented_windows_past_the_feature_cache(labelled, tmp_path, monkeypatch):
+    """With augmentation on, every training batch arrives as audio (not as cached features) and the network
+    gets features that differ from the clean windows' (the model's fixed feature statistics)."""
+    from vibeact.estimator.augment import AugmentConfig, Augmenter
+
+    seen = []
+    real = Augmenter.features
+
+    def spy(self, model, batch, logmel_key, amplitude_key):
+        out = real(self, model, batch, logmel_key, amplitude_key)
+        with torch.no_grad():
+            clean, _ = model.features(batch[schema.AUDIO_KEY], batch[schema.AUDIO_PAD_KEY])
+        seen.append(float((out[logmel_key] - clean).abs().max()))
+        return out
+
+    monkeypatch.setattr(Augmenter, "features", spy)
+    aug = AugmentConfig(enabled=True, noise_bank=8, noise_prob=1.0)
+    report = train(tiny(labelled, tmp_path / "run", augment=aug))
+    assert len(seen) >= 2 and min(seen) > 0.1
+    assert all(np.isfinite(h["train_loss"]) for h in report.history)
+    bank = train_module.noise_bank([train_module._Source(open_dataset(REPO_ID, labelled), [0, 1],
+                                                         train_module.LABEL_SAMPLE_KEYS)],
+                                   TrainConfig(augment=AugmentConfig(noise_bank=5)))
+    assert bank.shape == (5, schema.NUM_MICROPHONES, schema.AUDIO_WINDOW_SAMPLES)
+
+
+def test_cpu_budget_passes_augmentation_flags_to_both_stages(load_recipe):
+    import draccus
+
+    recipe = load_recipe("cpu_budget")
+    cfg = draccus.parse(recipe.CpuBudgetConfig, args=["--augment.enabled=true", "--augment.gain_db=[-3,3]",
+                                                      "--augment.channel_dropout=0.2"])
+    for stage in ("pretrain", "finetune"):
+        tc = recipe.stage_config(cfg, stage, [], dataset=cfg.fixed, init_from="x" if stage == "finetune" else None)
+        assert tc.augment.enabled and tuple(tc.augment.gain_db) == (-3.0, 3.0) and tc.augment.channel_dropout == 0.2
+    off = recipe.stage_config(draccus.parse(recipe.CpuBudgetConfig, args=[]), "pretrain", [], dataset=cfg.fixed)
+    assert not off.augment.enabled

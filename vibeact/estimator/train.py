@@ -61,6 +61,7 @@ from vibeact.audio.features import FeatureStats, compute_feature_stats
 from vibeact.data.dataset import VibeactDataset, open_dataset
 from vibeact.data.training import AudioWindowDataset, split_episodes
 from vibeact.errors import VibeactDataError
+from vibeact.estimator.augment import AugmentConfig, Augmenter, no_event_frames
 from vibeact.estimator.losses import LossWeights, TactileLoss
 from vibeact.estimator.model import VARIANTS, TactileEstimator
 from vibeact.metrics import FingerScores, fmt, rising_edges, score_table, selection_score, summarize
@@ -147,6 +148,9 @@ class TrainConfig:
     cache_features: bool = True
     #: memory cap of that cache [MiB] (about 39 KiB per window); windows beyond it are recomputed each time
     feature_cache_mib: int = 4096
+    #: ManiWAV-style augmentation of the training windows (off: the paper); with its audio-level transforms on,
+    #: training windows bypass the feature cache
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
     resume: bool = False
     #: stop after this many epochs in this call (time-sliced jobs; resume=True continues the schedule)
     stop_after: int | None = None
@@ -590,6 +594,23 @@ def _fit_stats(sources: list[_Source], cfg: TrainConfig) -> FeatureStats:
                                  max_batches=None)
 
 
+def noise_bank(sources: list[_Source], cfg: TrainConfig) -> torch.Tensor:
+    """Up to ``cfg.augment.noise_bank`` training windows without onset or slip on any finger (audio (N, 8, S)),
+    drawn once from every training source with the run's seed: the "recorded noise" of the augmentation."""
+    keys = []
+    for s, src in enumerate(sources):
+        cols = src.windows._columns
+        frames = round(schema.AUDIO_WINDOW_S * src.ds.fps)
+        idx = no_event_frames(cols[schema.LABEL_ONSET_KEY], cols[schema.LABEL_SLIP_KEY], src.windows.episode_from,
+                              src.windows.episode_to, frames)
+        keys += [(s, int(i)) for i in idx]
+    rng = np.random.default_rng([cfg.seed, 30_000])
+    chosen = sorted(keys[i] for i in rng.permutation(len(keys))[:cfg.augment.noise_bank])
+    if not chosen:
+        return torch.zeros(0, schema.NUM_MICROPHONES, schema.AUDIO_WINDOW_SAMPLES)
+    return torch.stack([torch.as_tensor(x[schema.AUDIO_KEY]) for x in _load(sources, chosen)])
+
+
 def better(score: float, loss: float, best_score: float, best_loss: float) -> bool:
     """Whether a validation result beats the best so far: a higher selection score, or the same score at a
     lower validation loss (the earlier epoch wins a full tie)."""
@@ -664,7 +685,8 @@ def train(cfg: TrainConfig) -> TrainReport:
         optimizer, lambda step: cosine_factor(step, total_steps, cfg.warmup_steps))
     loss_fn = training_loss(cfg)
     precision = resolve_precision(cfg.precision, device)
-    cache = FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features else None
+    augmenter = (Augmenter(cfg.augment, noise_bank(sources, cfg), cfg.seed) if cfg.augment.enabled else None)
+    cache = (FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features and augmenter is None else None)
     val_cache = FeatureCache(cfg.feature_cache_mib << 20) if cfg.cache_features else None
     start_epoch, history, best_score, best_epoch, best_loss = 0, [], -math.inf, -1, math.inf
     if resuming:
@@ -679,6 +701,8 @@ def train(cfg: TrainConfig) -> TrainReport:
     end_epoch = epochs if cfg.stop_after is None else min(epochs, start_epoch + cfg.stop_after)
     for epoch in range(start_epoch, end_epoch):
         torch.manual_seed(cfg.seed * 100_003 + epoch)
+        if augmenter is not None:  # per epoch, so a resumed run draws what the uninterrupted one would
+            augmenter.gen.manual_seed(cfg.seed * 100_003 + epoch + 50_000)
         order = _epoch_order(sources, cfg, epoch)
         t0 = time.perf_counter()
         loss_sum, n = 0.0, 0
@@ -689,6 +713,8 @@ def train(cfg: TrainConfig) -> TrainReport:
             if scheduler.last_epoch >= total_steps:  # max_steps reached inside the last epoch
                 break
             batch = _to(batch, device)
+            if augmenter is not None:
+                batch = augmenter.features(model, batch, LOGMEL, AMPLITUDE)
             loss = loss_fn(network(model, batch, precision, device), batch)["loss"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
