@@ -20,7 +20,9 @@ episodes; no run trains or validates on them. Each run picks its checkpoint on i
 per seed of ``--seeds`` and the table gives mean ± sample std over the seeds.
 
 Defaults are the paper's budget (100 epochs per stage, 3e-4 / 3e-5, all frames, 3 seeds); ``--quick=true`` is a
-minute-scale smoke run whose numbers say nothing about the method. The budget is printed with the table.
+minute-scale smoke run whose numbers say nothing about the method; ``--budget=cpu`` gives every stage the CPU
+preset of ``train.BUDGETS`` (step counts, rates, sampling, slip weight; docs/estimator.md). The budget is
+printed with the table.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from vibeact.estimator.train import (
     Evaluation,
     TrainConfig,
     TrainReport,
+    budget,
     evaluate_all,
     open_config_dataset,
     resolve_device,
@@ -77,6 +80,9 @@ class AblationConfig:
     output_dir: str = "outputs/estimator/ablation"
     device: str = "auto"
     progress: bool = True
+    #: a named budget of ``train.BUDGETS`` (``cpu``) for every stage instead of the paper's epochs and learning
+    #: rates (explicit flags other than epochs and the learning rates still win)
+    budget: str | None = None
     #: minute-scale preset: 1 epoch per stage, 12 frames per episode, batch 16, every 10th frame scored
     quick: bool = False
 
@@ -97,12 +103,15 @@ class AblationResult:
 
 def stage(cfg: AblationConfig, seed: int, name: str, test: list[int], **kw) -> TrainConfig:
     """One training run of the ablation, sharing its budget; the test episodes held out."""
-    return TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, frames_per_episode=cfg.frames_per_episode,
+    if cfg.budget:
+        kw["lr"] = None  # the budget's per-stage rate
+    tc = TrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, frames_per_episode=cfg.frames_per_episode,
                        frame_stride=cfg.frame_stride, val_frame_stride=cfg.val_frame_stride,
                        stats_windows=cfg.stats_windows, val_fraction=cfg.val_fraction, device=cfg.device,
                        seed=seed, progress=cfg.progress, output_dir=str(Path(cfg.output_dir) / f"seed{seed}" / name),
                        audio_cache_dir=str(Path(cfg.output_dir) / "audio_cache"),
                        test_dataset=copy.copy(cfg.finetune_dataset), test_episodes=list(test), **kw)
+    return budget(tc, cfg.budget) if cfg.budget else tc
 
 
 #: the trained chains (recipes/sweep.py runs one trial per chain and seed): an architecture is pretrained then
@@ -180,7 +189,9 @@ def main(argv: list[str] | None = None) -> AblationResult:
     every = [r for per_seed in reports.values() for r in per_seed.values()]
     frames = {k: r.train_frames_per_epoch for k, r in reports[cfg.seeds[0]].items()}
     speed = np.nanmean([r.samples_per_s for r in every])
-    print(f"\nTable 1 (budget: {cfg.epochs} epoch(s) per stage, lr {cfg.pretrain_lr:g} / {cfg.finetune_lr:g}, "
+    what = (f"--budget={cfg.budget} (train.BUDGETS)" if cfg.budget
+            else f"{cfg.epochs} epoch(s) per stage, lr {cfg.pretrain_lr:g} / {cfg.finetune_lr:g}")
+    print(f"\nTable 1 (budget: {what}, "
           f"batch {cfg.batch_size}, frames/episode {cfg.frames_per_episode or 'all'}, stride {cfg.frame_stride}; "
           f"training frames per epoch: " + ", ".join(f"{k} {v}" for k, v in frames.items()) +
           f"; {speed:.1f} training samples/s; seeds {list(cfg.seeds)})")

@@ -48,3 +48,23 @@ def test_seeds_flag(load_recipe):
     cfg = draccus.parse(ablation.AblationConfig, args=["--seeds=[3,4]", "--test_fraction=0.25"])
     assert cfg.seeds == [3, 4] and cfg.test_fraction == pytest.approx(0.25)
     assert draccus.parse(ablation.AblationConfig, args=[]).seeds == [0, 1, 2]
+
+
+def test_budget_flag_gives_every_stage_the_presets_steps_and_rates(load_recipe):
+    """--budget=cpu: each stage gets that stage's preset (steps, rate, slip weight), not the paper's epochs and
+    3e-4 / 3e-5; without it the paper's rates stay."""
+    import draccus
+
+    from vibeact.estimator.train import BUDGETS, DatasetConfig
+
+    ablation = load_recipe("ablation")
+    cfg = draccus.parse(ablation.AblationConfig, args=["--budget=cpu"])
+    d = DatasetConfig("x/y")
+    for stage, kw in (("pretrain", {}), ("finetune", {"init_from": "c"}), ("joint", {"finetune_dataset": d})):
+        tc = ablation.stage(cfg, 0, stage, [1], stage=stage, dataset=d, lr=3e-4, **kw)
+        preset = BUDGETS["cpu"][stage]
+        assert (tc.max_steps, tc.lr, tc.slip_pos_weight) == (preset["max_steps"], preset["lr"],
+                                                             preset["slip_pos_weight"])
+    paper = ablation.stage(draccus.parse(ablation.AblationConfig, args=[]), 0, "p", [1], stage="pretrain",
+                           dataset=d, lr=3e-4)
+    assert (paper.max_steps, paper.lr, paper.slip_pos_weight) == (None, 3e-4, None)
