@@ -63,7 +63,11 @@ def main(argv: list[str] | None = None) -> dict:
         rec = deploy(DeployConfig(cfg.policy, task=cfg.task, tactile_source="simulated", episodes=cfg.record_episodes,
                                   record=RecordConfig(raw, f"local/{name}", root), seed=cfg.seed,
                                   episode_steps=cfg.episode_steps, progress=cfg.progress))
-        print(f"recorded {cfg.record_episodes} episodes (success {rec.success_rate:.0%}) → {root}")
+        if len(rec.episodes) < cfg.record_episodes or any(e.stopped for e in rec.episodes):
+            stopped = next((e.stopped for e in rec.episodes if e.stopped), None)
+            raise RuntimeError(f"{root}: the recording stopped after {len(rec.episodes)} of {cfg.record_episodes} "
+                               f"episodes (watchdog: {stopped}); delete {root} and record again")
+        print(f"recorded {len(rec.episodes)} episodes (success {rec.success_rate:.0%}) → {root}")
 
     # 2. clone labels
     labelled = out / "dataset_labelled"
@@ -92,15 +96,17 @@ def main(argv: list[str] | None = None) -> dict:
                                 tactile_source=source, episodes=cfg.eval_episodes, seed=10_000 + cfg.seed,
                                 episode_steps=cfg.episode_steps, smoother=cfg.smoother, progress=cfg.progress))
         returns = [e.reward for e in s.episodes]
-        rows.append({"policy": label, "tactile": source, "variant": s.variant, "success": s.success_rate,
+        rows.append({"policy": label, "tactile": source, "variant": s.variant, "episodes": len(s.episodes),
+                     "stopped": next((e.stopped for e in s.episodes if e.stopped), None), "success": s.success_rate,
                      "drop": s.drop_rate, "mean_return": sum(returns) / len(returns),
                      "latency_median_ms": s.loop.get("latency_ms_median"), "missed": s.loop.get("missed_fraction")})
     print(f"\n{cfg.task}: {cfg.eval_episodes} episodes per row (same seeds)")
-    print(f"{'policy':<12} {'tactile':<10} {'success':>8} {'drop':>6} {'return':>8} {'median ms':>10}")
+    print(f"{'policy':<12} {'tactile':<10} {'episodes':>8} {'success':>8} {'drop':>6} {'return':>8} {'median ms':>10}")
     for r in rows:
         med = r["latency_median_ms"]
-        print(f"{r['policy']:<12} {r['tactile']:<10} {r['success']:>8.0%} {r['drop']:>6.0%} {r['mean_return']:>8.2f} "
-              f"{med if med is None else format(med, '.2f'):>10}")
+        print(f"{r['policy']:<12} {r['tactile']:<10} {r['episodes']:>8} {r['success']:>8.0%} {r['drop']:>6.0%} "
+              f"{r['mean_return']:>8.2f} {med if med is None else format(med, '.2f'):>10}"
+              + (f"  stopped: {r['stopped']}" if r["stopped"] else ""))
     result = {"config": asdict(cfg), "rows": rows}
     (out / "sim2sim.json").write_text(json.dumps(result, indent=2, default=str))
     return result

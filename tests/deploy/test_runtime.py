@@ -295,3 +295,28 @@ def test_real_deploy_opens_and_releases_the_configured_camera(monkeypatch, calib
                        robot=RealConfig(camera=RealSenseConfig(extrinsics=path, width=W, height=H)))
     summary = deploy(cfg, env=touch_env)
     assert summary.loop["steps"] >= 1 and log["frames"] >= 1 and log["stopped"]
+
+
+def test_a_pause_of_the_machine_is_no_stall_in_sim_but_is_on_a_short_timeout(tmp_path, monkeypatch):
+    """In sim the robot does not move while the loop waits: a 0.3 s pause of one step (a busy machine) must not
+    stop the run under the sim default; the real rig's 0.1 s timeout, asked for explicitly, stops it."""
+    import time
+
+    calls = {"n": 0}
+
+    def slow_policy(obs):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            time.sleep(0.3)
+        return np.zeros(16)
+
+    monkeypatch.setattr(runtime, "_load_policy", lambda p: slow_policy)
+    path = policy_zip(tmp_path / "touch.zip", tactile="full")
+    s = deploy(DeployConfig(str(path), tactile_source="none", episodes=2, progress=False),
+               env=TableTouchEnv(episode_steps=4))
+    assert [e.steps for e in s.episodes] == [4, 4] and not s.watchdog_events
+    calls["n"] = 0
+    with pytest.warns(RuntimeWarning, match="stalled"):
+        s = deploy(DeployConfig(str(path), tactile_source="none", episodes=2, progress=False,
+                                stall_timeout_s=runtime.REAL_STALL_TIMEOUT_S), env=TableTouchEnv(episode_steps=4))
+    assert len(s.episodes) == 1 and s.episodes[0].stopped == "stall"

@@ -25,3 +25,17 @@ def test_sim2sim_records_labels_trains_and_compares_tactile_sources(tmp_path, ca
     assert (out / "estimator" / "best" / "model.safetensors").exists()
     assert json.loads((out / "sim2sim.json").read_text())["rows"][1]["tactile"] == "estimated"
     assert "estimated" in capsys.readouterr().out
+
+
+def test_a_recording_stopped_early_is_refused_not_trained_on(tmp_path, load_recipe, monkeypatch):
+    """A watchdog stop during the recording leaves fewer episodes than asked: the recipe must say so (file,
+    count, reason) instead of labelling and training on what is there."""
+    from types import SimpleNamespace
+
+    sim2sim = load_recipe("sim2sim")
+    one = SimpleNamespace(steps=300, success=True, dropped=False, stopped="stall", reward=1.0)
+    monkeypatch.setattr(sim2sim, "deploy", lambda cfg: SimpleNamespace(episodes=[one], success_rate=1.0))
+    with pytest.raises(RuntimeError, match=r"dataset: the recording stopped after 1 of 12 episodes "
+                                           r"\(watchdog: stall\)"):
+        sim2sim.main([f"--out={tmp_path / 's2s'}", "--record_episodes=12", "--progress=false"])
+    assert not (tmp_path / "s2s" / "dataset_labelled").exists()

@@ -74,6 +74,10 @@ class RecordConfig:
             raise ValueError("record.repo_id/record.root need record.dir (the run folder that is ingested)")
 
 
+#: the watchdog's stall timeouts of :attr:`DeployConfig.stall_timeout_s` [s]
+REAL_STALL_TIMEOUT_S, SIM_STALL_TIMEOUT_S = 0.1, 10.0
+
+
 @dataclass
 class DeployConfig:
     """One deployment run (``vibeact deploy --help`` lists every field)."""
@@ -102,6 +106,10 @@ class DeployConfig:
     viz: bool = False
     #: torch.set_num_threads for the run (1 keeps the estimator's latency low next to the simulation).
     torch_threads: int | None = 1
+    #: Longest wall-clock time between two control steps before the watchdog stops the robot [s]. None: 0.1 s
+    #: on the real rig, 10 s in sim (a simulated robot does not move while the loop waits, so a busy machine's
+    #: scheduling pause is no stall; a policy or estimator stuck for seconds still is).
+    stall_timeout_s: float | None = None
     progress: bool = True
     robot: RealConfig = field(default_factory=RealConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
@@ -436,7 +444,9 @@ def deploy(
 
     recorder = None
     run_dir = None
-    watchdog = Watchdog()
+    stall = cfg.stall_timeout_s if cfg.stall_timeout_s is not None else (SIM_STALL_TIMEOUT_S if cfg.backend == "sim"
+                                                                        else REAL_STALL_TIMEOUT_S)
+    watchdog = Watchdog(loop_timeout_s=stall)
     try:
         if rec.dir is not None:
             recorder = RunRecorder(rec.dir, task=f"{task}: deployment, {cfg.tactile_source} tactile",
