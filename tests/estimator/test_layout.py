@@ -32,14 +32,19 @@ def test_channels_last_gives_the_reference_outputs(randomize_batchnorm):
 
 
 def test_channels_last_gives_the_reference_gradients():
+    """In float64: in float32 the two layouts round differently (about 1e-6 relative), and where two
+    neighbours of a max-pool pair are closer than that the argmax flips and routes a gradient elsewhere (seen
+    with one thread: 7 % of the largest gradient); float64 leaves no such near ties, so only the layout
+    logic is compared."""
     fast, ref = _pair("se_ih", Architecture(dropout=0.0))  # no dropout: the same function in train mode
+    fast, ref = fast.double(), ref.double()
     g = torch.Generator().manual_seed(3)
     logmel, amp = torch.randn(4, 8, 19, 64, generator=g), torch.randn(4, 8, 4, generator=g)
     for m in (fast, ref):
-        out = m.train().from_features(logmel, amp)
+        out = m.train().from_features(logmel.double(), amp.double())
         (out["onset_logit"].sum() + out["slip_logit"].square().sum() + out["magnitude"].sum()).backward()
     for (name, p), q in zip(fast.named_parameters(), ref.parameters(), strict=True):
-        torch.testing.assert_close(p.grad, q.grad, rtol=1e-3, atol=1e-5, msg=name)
+        torch.testing.assert_close(p.grad, q.grad, rtol=1e-9, atol=1e-12, msg=name)
 
 
 def test_a_trained_checkpoint_loads_with_either_layout(tmp_path):
