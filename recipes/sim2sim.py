@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -65,9 +66,20 @@ def main(argv: list[str] | None = None) -> dict:
                                   episode_steps=cfg.episode_steps, progress=cfg.progress))
         if len(rec.episodes) < cfg.record_episodes or any(e.stopped for e in rec.episodes):
             stopped = next((e.stopped for e in rec.episodes if e.stopped), None)
+            rejected = out / f"rejected-{time.strftime('%Y%m%d-%H%M%S')}"
+            rejected.mkdir()
+            for path in (raw, root):  # kept for inspection, out of the way of the next run
+                if path.exists():
+                    path.rename(rejected / path.name)
             raise RuntimeError(f"{root}: the recording stopped after {len(rec.episodes)} of {cfg.record_episodes} "
-                               f"episodes (watchdog: {stopped}); delete {root} and record again")
+                               f"episodes (watchdog: {stopped}); it and its raw recording were moved to "
+                               f"{rejected}; run again to record anew")
         print(f"recorded {len(rec.episodes)} episodes (success {rec.success_rate:.0%}) → {root}")
+    else:
+        have = open_dataset(f"local/{name}", root).num_episodes
+        if have < cfg.record_episodes:
+            raise RuntimeError(f"{root}: holds {have} of the {cfg.record_episodes} episodes asked for; move it and "
+                               f"{raw} away to record anew")
 
     # 2. clone labels
     labelled = out / "dataset_labelled"

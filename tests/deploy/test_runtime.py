@@ -320,3 +320,8 @@ def test_a_pause_of_the_machine_is_no_stall_in_sim_but_is_on_a_short_timeout(tmp
         s = deploy(DeployConfig(str(path), tactile_source="none", episodes=2, progress=False,
                                 stall_timeout_s=runtime.REAL_STALL_TIMEOUT_S), env=TableTouchEnv(episode_steps=4))
     assert len(s.episodes) == 1 and s.episodes[0].stopped == "stall"
+
+
+def test_a_stall_timeout_must_be_positive():
+    with pytest.raises(ValueError, match="stall_timeout_s=0"):
+        DeployConfig(stall_timeout_s=0)

@@ -22,6 +22,22 @@ def test_each_lane_of_a_word_keeps_one_minus_p(p):
     assert torch.all((lanes - (1 - p)).abs() < 5 * sigma), lanes
 
 
+def test_neighbouring_lanes_are_independent():
+    """One lane copied into its neighbours would keep each lane at 1 - p but keep pairs together far more often
+    than (1 - p)^2."""
+    keep, q = keep_mask(torch.empty(400_000 * 4), 0.5)
+    lanes = keep.view(-1, 4).double()
+    for a, b in ((0, 1), (1, 2), (2, 3), (3, 0)):
+        both = float((lanes[:, a] * lanes[:, b]).mean())
+        assert abs(both - q * q) < 5 * math.sqrt(q * q * (1 - q * q) / 400_000), (a, b, both)
+
+
+def test_a_drop_rate_below_the_lanes_resolution_uses_torchs_sampler():
+    torch.manual_seed(0)
+    y = Dropout(1e-6).train()(torch.ones(1_000_000))
+    assert int((y == 0).sum()) <= 10  # 1 expected; the 16-bit lanes would drop about 15
+
+
 def test_keep_mask_follows_the_layout_and_is_seeded():
     x = torch.zeros(3, 5, 7, 4).contiguous(memory_format=torch.channels_last)
     keep, _ = keep_mask(x, 0.2)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -29,13 +30,23 @@ def test_sim2sim_records_labels_trains_and_compares_tactile_sources(tmp_path, ca
 
 def test_a_recording_stopped_early_is_refused_not_trained_on(tmp_path, load_recipe, monkeypatch):
     """A watchdog stop during the recording leaves fewer episodes than asked: the recipe must say so (file,
-    count, reason) instead of labelling and training on what is there."""
+    count, reason), move the recording out of the way so the next run records anew, and not label or train."""
     from types import SimpleNamespace
 
     sim2sim = load_recipe("sim2sim")
-    one = SimpleNamespace(steps=300, success=True, dropped=False, stopped="stall", reward=1.0)
-    monkeypatch.setattr(sim2sim, "deploy", lambda cfg: SimpleNamespace(episodes=[one], success_rate=1.0))
+    out = tmp_path / "s2s"
+
+    def fake_deploy(cfg):  # what deploy() leaves behind when its watchdog stops the recording
+        cfg.record.dir.mkdir(parents=True)
+        Path(cfg.record.root).mkdir(parents=True)
+        one = SimpleNamespace(steps=300, success=True, dropped=False, stopped="stall", reward=1.0)
+        return SimpleNamespace(episodes=[one], success_rate=1.0)
+
+    monkeypatch.setattr(sim2sim, "deploy", fake_deploy)
     with pytest.raises(RuntimeError, match=r"dataset: the recording stopped after 1 of 12 episodes "
-                                           r"\(watchdog: stall\)"):
-        sim2sim.main([f"--out={tmp_path / 's2s'}", "--record_episodes=12", "--progress=false"])
-    assert not (tmp_path / "s2s" / "dataset_labelled").exists()
+                                           r"\(watchdog: stall\).*moved to .*rejected-"):
+        sim2sim.main([f"--out={out}", "--record_episodes=12", "--progress=false"])
+    assert not (out / "raw").exists() and not (out / "dataset").exists()
+    (rejected,) = out.glob("rejected-*")
+    assert (rejected / "raw").is_dir() and (rejected / "dataset").is_dir()
+    assert not (out / "dataset_labelled").exists()

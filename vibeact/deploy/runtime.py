@@ -118,6 +118,9 @@ class DeployConfig:
     def __post_init__(self) -> None:
         from vibeact.envs import TASKS
 
+        if self.stall_timeout_s is not None and not self.stall_timeout_s > 0:
+            raise ValueError(f"--stall_timeout_s={self.stall_timeout_s}: expected a positive number of seconds")
+
         if self.backend not in BACKENDS:
             raise ValueError(f"backend {self.backend!r}: expected one of {BACKENDS}")
         if self.tactile_source not in TACTILE_SOURCES:

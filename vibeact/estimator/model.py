@@ -117,7 +117,7 @@ class Dropout(nn.Dropout):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.training or self.p == 0.0:
             return x
-        if not self.fast_mask:
+        if not self.fast_mask or self.p < 1.0 / _LANE:  # below a lane's resolution: torch's sampler
             return super().forward(x)
         if self.p == 1.0:
             return x * 0.0
