@@ -109,7 +109,7 @@ def keep_mask(x: torch.Tensor, p: float) -> tuple[torch.Tensor, float]:
 class Dropout(nn.Dropout):
     """Element-wise dropout, ``nn.Dropout``'s maths (zero with probability ``p``, scale the rest by 1 / (1 - p))
     with the mask of :func:`keep_mask`: torch's Bernoulli sampler was a quarter of a CPU training step
-    (``docs/estimator.md``, "Throughput"). Outside training, or at ``p = 0``, the identity."""
+    (``docs/estimator.md``, "Training throughput"). Outside training, or at ``p = 0``, the identity."""
 
     #: False: torch's own sampler (``nn.Dropout``), for the benchmark's baseline rows
     fast_mask: bool = True
