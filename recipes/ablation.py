@@ -13,11 +13,16 @@ Rows (every row is scored on the same held-out **test** episodes of the fine-tun
     ST IE+IH  pretrain, then fine-tune: the full model (reuses the PT checkpoint)
     ST SE+SH  the same with one shared encoder and shared heads
     ST SE+IH  the same with one shared encoder and independent heads
+    probe     the linear probe (log-mel band statistics, vibeact.estimator.probe) fitted on the fine-tune
+              set's training episodes of ST IE+IH with its feature statistics (``--probe=false`` drops it)
 
 Episodes: ``--test_fraction`` of the fine-tune set's episodes (drawn once with ``--test_seed``) are the test
 episodes; no run trains or validates on them. Each run picks its checkpoint on its own validation episodes
 (``--val_fraction`` of what remains of its training set, drawn with the run's seed). Every row is trained once
-per seed of ``--seeds`` and the table gives mean ± sample std over the seeds.
+per seed of ``--seeds`` and the table gives mean ± sample std over the seeds. ``--resume=true`` continues an
+interrupted ablation: every stage resumes from its ``last/`` folder and a finished stage is not retrained, so
+seeds run as separate jobs (one ``--seeds=[k]`` each, or one output directory per job whose ``seed{k}``
+folders are gathered into one) are scored into one table by a last call with every seed and ``--resume=true``.
 
 Defaults are the paper's budget (100 epochs per stage, 3e-4 / 3e-5, all frames, 3 seeds); ``--quick=true`` is a
 minute-scale smoke run whose numbers say nothing about the method; ``--budget=cpu`` gives every stage the CPU
@@ -39,6 +44,7 @@ from vibeact import schema
 from vibeact.data.training import split_episodes
 from vibeact.errors import VibeactDataError
 from vibeact.estimator.model import TactileEstimator
+from vibeact.estimator.probe import fit_probe_on_episodes
 from vibeact.estimator.train import (
     DEFAULT_LR,
     DatasetConfig,
@@ -50,10 +56,12 @@ from vibeact.estimator.train import (
     open_config_dataset,
     resolve_device,
     train,
+    training_split,
 )
 from vibeact.metrics import UNDEFINED, FingerScores, fmt, summarize
 
 ROWS = ("PT", "JT", "ST IE+IH", "ST SE+SH", "ST SE+IH")
+PROBE_ROW = "probe"
 
 
 @dataclass
@@ -83,6 +91,11 @@ class AblationConfig:
     #: a named budget of ``train.BUDGETS`` (``cpu``) for every stage instead of the paper's epochs and learning
     #: rates (explicit flags other than epochs and the learning rates still win)
     budget: str | None = None
+    #: continue every stage from its last/ folder (a finished stage is not retrained)
+    resume: bool = False
+    #: the linear-probe row, and the stride of its training windows (every k-th frame)
+    probe: bool = True
+    probe_frame_stride: int = 5
     #: minute-scale preset: 1 epoch per stage, 12 frames per episode, batch 16, every 10th frame scored
     quick: bool = False
 
@@ -110,7 +123,8 @@ def stage(cfg: AblationConfig, seed: int, name: str, test: list[int], **kw) -> T
                        stats_windows=cfg.stats_windows, val_fraction=cfg.val_fraction, device=cfg.device,
                        seed=seed, progress=cfg.progress, output_dir=str(Path(cfg.output_dir) / f"seed{seed}" / name),
                        audio_cache_dir=str(Path(cfg.output_dir) / "audio_cache"),
-                       test_dataset=copy.copy(cfg.finetune_dataset), test_episodes=list(test), **kw)
+                       test_dataset=copy.copy(cfg.finetune_dataset), test_episodes=list(test),
+                       resume=cfg.resume, **kw)
     return budget(tc, cfg.budget) if cfg.budget else tc
 
 
@@ -162,15 +176,26 @@ def row_checkpoints(output_dir: str | Path, seed: int) -> dict[str, Path]:
             **{f"ST {tag}": out / f"finetune_{chain}" / "best" for chain, tag in TAGS.items()}}
 
 
-def score_rows(cfg: AblationConfig, runs: dict[str, Path], ds, test: list[int]) -> dict[str, Evaluation]:
-    """Every row's checkpoint scored on the fine-tune set's test episodes."""
+def probe_for(cfg: AblationConfig, seed: int, runs: dict[str, Path], ds, test: list[int]):
+    """The probe row's model of one seed: fitted on the training episodes of the seed's ST IE+IH fine-tune
+    (the same split its network trained on) with that checkpoint's feature statistics."""
+    net = TactileEstimator.from_pretrained(str(runs["ST IE+IH"]))
+    tc = stage(cfg, seed, "finetune_ie_ih", test, stage="finetune", dataset=cfg.finetune_dataset)
+    episodes = training_split(tc, cfg.finetune_dataset, ds)[0]
+    return fit_probe_on_episodes(ds, episodes, net.stats, cfg.probe_frame_stride, seed)
+
+
+def score_rows(cfg: AblationConfig, runs: dict[str, Path], ds, test: list[int],
+               seed: int | None = None) -> dict[str, Evaluation]:
+    """Every row's checkpoint scored on the fine-tune set's test episodes (with ``seed`` and ``cfg.probe``, the
+    probe row too)."""
     device = resolve_device(cfg.device)
-    out = {}
-    for row in ROWS:
-        model = TactileEstimator.from_pretrained(str(runs[row])).to(device)
-        out[row] = evaluate_all(model, ds, test, frame_stride=cfg.eval_frame_stride, batch_size=cfg.batch_size,
-                                device=device, progress=cfg.progress)
-    return out
+    models = {row: TactileEstimator.from_pretrained(str(runs[row])) for row in ROWS}
+    if cfg.probe and seed is not None:
+        models[PROBE_ROW] = probe_for(cfg, seed, runs, ds, test)
+    return {row: evaluate_all(model.to(device), ds, test, frame_stride=cfg.eval_frame_stride,
+                              batch_size=cfg.batch_size, device=device, progress=cfg.progress)
+            for row, model in models.items()}
 
 
 def main(argv: list[str] | None = None) -> AblationResult:
@@ -178,23 +203,24 @@ def main(argv: list[str] | None = None) -> AblationResult:
     if not cfg.seeds:
         raise ValueError("--seeds: give at least one seed")
     ds, test = test_split(cfg)
-    rows: dict[str, list[Evaluation]] = {row: [] for row in ROWS}
+    rows: dict[str, list[Evaluation]] = {row: [] for row in (*ROWS, *([PROBE_ROW] if cfg.probe else []))}
     reports: dict[int, dict[str, TrainReport]] = {}
     for seed in cfg.seeds:
         reports[seed] = dict(kv for chain in CHAINS for kv in train_chain(cfg, chain, seed, test))
-        for row, ev in score_rows(cfg, row_checkpoints(cfg.output_dir, seed), ds, test).items():
+        for row, ev in score_rows(cfg, row_checkpoints(cfg.output_dir, seed), ds, test, seed).items():
             rows[row].append(ev)
     result = AblationResult(test, list(cfg.seeds), rows, reports)
 
     every = [r for per_seed in reports.values() for r in per_seed.values()]
     frames = {k: r.train_frames_per_epoch for k, r in reports[cfg.seeds[0]].items()}
-    speed = np.nanmean([r.samples_per_s for r in every])
+    rates = [r.samples_per_s for r in every if np.isfinite(r.samples_per_s)]  # resumed stages did not train
+    speed = f"{np.mean(rates):.1f}" if rates else UNDEFINED
     what = (f"--budget={cfg.budget} (train.BUDGETS)" if cfg.budget
             else f"{cfg.epochs} epoch(s) per stage, lr {cfg.pretrain_lr:g} / {cfg.finetune_lr:g}")
     print(f"\nTable 1 (budget: {what}, "
           f"batch {cfg.batch_size}, frames/episode {cfg.frames_per_episode or 'all'}, stride {cfg.frame_stride}; "
           f"training frames per epoch: " + ", ".join(f"{k} {v}" for k, v in frames.items()) +
-          f"; {speed:.1f} training samples/s; seeds {list(cfg.seeds)})")
+          f"; {speed} training samples/s (stages trained in this call); seeds {list(cfg.seeds)})")
     ev0 = rows[ROWS[0]][0]
     val = sorted({e for r in every for e in r.val_episodes})
     print(f"scored on {ds.repo_id} test episodes {test} (never trained or validated on; validation episodes "

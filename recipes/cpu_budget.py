@@ -22,14 +22,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
-import numpy as np
 
-from vibeact.data.training import AudioWindowDataset, split_episodes
+from vibeact.data.training import split_episodes
 from vibeact.estimator.augment import AugmentConfig
 from vibeact.estimator.model import TactileEstimator
-from vibeact.estimator.probe import fit_probe
+from vibeact.estimator.probe import fit_probe_on_episodes
 from vibeact.estimator.train import (
-    LABEL_SAMPLE_KEYS,
     DatasetConfig,
     Evaluation,
     TrainConfig,
@@ -126,13 +124,10 @@ def main(argv: list[str] | None = None) -> dict:
 
     net = TactileEstimator.from_pretrained(str(fine.best_dir))
     t1 = time.perf_counter()
-    windows = AudioWindowDataset(moving, fine.train_episodes[0], keys=LABEL_SAMPLE_KEYS)
-    rng = np.random.default_rng(cfg.seed)
-    picks = np.concatenate([np.arange(a, b)[int(rng.integers(cfg.probe_frame_stride))::cfg.probe_frame_stride]
-                            for a, b in zip(windows.episode_from, windows.episode_to, strict=True)])
-    probe = fit_probe(windows, net.stats, picks)
+    probe = fit_probe_on_episodes(moving, fine.train_episodes[0], net.stats, cfg.probe_frame_stride, cfg.seed)
     t_probe = time.perf_counter() - t1
-    print(f"probe fitted on {len(picks)} windows of {len(fine.train_episodes[0])} episodes in {t_probe:.0f} s")
+    print(f"probe fitted on every {cfg.probe_frame_stride}th window of {len(fine.train_episodes[0])} episodes "
+          f"in {t_probe:.0f} s")
 
     rows: list[dict] = []
     sets = [(f"A test {len(test)} ep", moving, test)]

@@ -284,9 +284,10 @@ def sweep_estimator(cfg: SweepConfig) -> dict[int, dict]:
     if failed:
         raise RuntimeError(f"estimator trials failed (rerun with --resume=true): {'; '.join(failed)}")
     ds, test = ablation.test_split(est)
-    per_seed = {s: ablation.score_rows(est, ablation.row_checkpoints(est.output_dir, s), ds, test) for s in cfg.seeds}
+    per_seed = {s: ablation.score_rows(est, ablation.row_checkpoints(est.output_dir, s), ds, test, s)
+                for s in cfg.seeds}
     print(f"Table 1 over seeds {sorted(per_seed)} (test episodes {test}):")
-    print(ablation.table({row: [per_seed[s][row] for s in sorted(per_seed)] for row in ablation.ROWS}))
+    print(ablation.table({row: [per_seed[s][row] for s in sorted(per_seed)] for row in per_seed[min(per_seed)]}))
     return per_seed
 
 

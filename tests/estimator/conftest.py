@@ -22,3 +22,13 @@ def _randomize_batchnorm(model: torch.nn.Module, generator: torch.Generator) -> 
 @pytest.fixture(scope="session")
 def randomize_batchnorm() -> Callable[[torch.nn.Module, torch.Generator], None]:
     return _randomize_batchnorm
+
+
+@pytest.fixture
+def labelled_ingested(ingested, tmp_path) -> tuple[str, object]:
+    """The session's ingested dataset labelled into ``tmp_path``: ``(repo_id, root)``."""
+    from vibeact.clone.label import label_dataset
+    from vibeact.data.dataset import open_dataset
+
+    report = label_dataset(open_dataset(ingested.repo_id, ingested.root), tmp_path / "labelled", progress=False)
+    return ingested.repo_id, report.root

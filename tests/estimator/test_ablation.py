@@ -68,3 +68,66 @@ def test_budget_flag_gives_every_stage_the_presets_steps_and_rates(load_recipe):
     paper = ablation.stage(draccus.parse(ablation.AblationConfig, args=[]), 0, "p", [1], stage="pretrain",
                            dataset=d, lr=3e-4)
     assert (paper.max_steps, paper.lr, paper.slip_pos_weight) == (None, 3e-4, None)
+
+
+TINY = ["--epochs=1", "--frames_per_episode=4", "--batch_size=4", "--stats_windows=16", "--val_frame_stride=40",
+        "--eval_frame_stride=40", "--val_fraction=0.34", "--device=cpu", "--progress=false", "--seeds=[0]"]
+
+
+def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_nothing_finished(
+        labelled_ingested, tmp_path, load_recipe):
+    """The probe row is a probe fitted on the ST IE+IH network's own training episodes (its report, not the
+    validation or test episodes) with its statistics; ``--resume=true`` retrains no finished stage and a
+    stage lost before it ran is trained again, weight for weight."""
+    import shutil
+
+    import torch
+
+    from vibeact.data.dataset import open_dataset
+    from vibeact.data.training import AudioWindowDataset
+    from vibeact.estimator.checkpoint import WEIGHTS_FILE
+    from vibeact.estimator.model import TactileEstimator
+    from vibeact.estimator.probe import fit_probe
+    from vibeact.estimator.train import LABEL_SAMPLE_KEYS, evaluate_all
+
+    ablation = load_recipe("ablation")
+    repo, root = labelled_ingested
+    out = tmp_path / "ablation"
+    args = [*(f"--{s}_dataset.{k}={v}" for s in ("pretrain", "finetune") for k, v in (("repo_id", repo),
+                                                                                         ("root", root))),
+            *TINY, f"--output_dir={out}"]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # bitwise-repeatable training for the weight comparison below
+    try:
+        first = ablation.main(args)
+        assert list(first.rows) == [*ablation.ROWS, ablation.PROBE_ROW]
+
+        fine = first.reports[0]["finetune IE+IH"]
+        ds = open_dataset(repo, root)
+        train_eps = fine.train_episodes[0]
+        assert train_eps and not set(train_eps) & (set(fine.val_episodes) | set(first.test_episodes))
+        windows = AudioWindowDataset(ds, train_eps, keys=LABEL_SAMPLE_KEYS)
+        rng, picks = np.random.default_rng(0), []
+        for a, b in zip(windows.episode_from, windows.episode_to, strict=True):
+            start = a + int(rng.integers(5))
+            picks += list(range(start, b, 5))
+        probe = fit_probe(windows, TactileEstimator.from_pretrained(str(fine.best_dir)).stats, picks)
+        want = evaluate_all(probe, ds, first.test_episodes, frame_stride=40, batch_size=4, device="cpu")
+        got = first.rows[ablation.PROBE_ROW][0]
+        assert got.labels == want.labels and got.loss == pytest.approx(want.loss)
+
+        stamps = {p: p.stat().st_mtime_ns for p in out.rglob(WEIGHTS_FILE)}
+        again = ablation.main([*args, "--resume=true"])
+        assert {p: p.stat().st_mtime_ns for p in out.rglob(WEIGHTS_FILE)} == stamps
+        assert all(np.isnan(r.samples_per_s) for r in again.reports[0].values())
+        assert all(again.rows[row][0].labels == first.rows[row][0].labels for row in first.rows)
+
+        joint = out / "seed0" / "joint_ie_ih"
+        before = (joint / "best" / WEIGHTS_FILE).read_bytes()
+        shutil.rmtree(joint)
+        third = ablation.main([*args, "--resume=true"])
+        assert (joint / "best" / WEIGHTS_FILE).read_bytes() == before
+        trained = {k for k, r in third.reports[0].items() if not np.isnan(r.samples_per_s)}
+        assert trained == {"joint IE+IH"}
+    finally:
+        torch.set_num_threads(threads)

@@ -6,28 +6,18 @@ from __future__ import annotations
 import math
 
 import draccus
-import pytest
 import torch
 from safetensors.torch import load_file
 
-from vibeact.data.dataset import open_dataset
 from vibeact.estimator.checkpoint import WEIGHTS_FILE
 
 BUDGET = ["--epochs=1", "--frames_per_episode=4", "--batch_size=4", "--stats_windows=16", "--val_frame_stride=40",
           "--eval_frame_stride=40", "--val_fraction=0.34", "--device=cpu", "--progress=false"]
 
 
-@pytest.fixture
-def labelled(ingested, tmp_path):
-    from vibeact.clone.label import label_dataset
-
-    report = label_dataset(open_dataset(ingested.repo_id, ingested.root), tmp_path / "labelled", progress=False)
-    return ingested.repo_id, report.root
-
-
-def test_estimator_grid_trains_the_ablation_chains_and_tabulates(ray_local, labelled, tmp_path, load_recipe,
+def test_estimator_grid_trains_the_ablation_chains_and_tabulates(ray_local, labelled_ingested, tmp_path, load_recipe,
                                                                   capsys):
-    repo, root = labelled
+    repo, root = labelled_ingested
     data = [f"--{s}_dataset.{k}={v}" for s in ("pretrain", "finetune") for k, v in (("repo_id", repo), ("root", root))]
     ablation = load_recipe("ablation")
     per_seed = load_recipe("sweep").main(["--grid=estimator", "--seeds=[0]", "--cpus_per_trial=1",
@@ -39,9 +29,9 @@ def test_estimator_grid_trains_the_ablation_chains_and_tabulates(ray_local, labe
     for chain in ("pretrain_ie_ih", "finetune_ie_ih", "pretrain_se_sh", "finetune_se_sh", "pretrain_se_ih",
                   "finetune_se_ih", "joint_ie_ih"):
         assert (grid / chain / "best" / WEIGHTS_FILE).is_file(), chain
-    assert list(per_seed) == [0] and list(per_seed[0]) == list(ablation.ROWS)
+    assert list(per_seed) == [0] and list(per_seed[0]) == [*ablation.ROWS, ablation.PROBE_ROW]
     assert all(math.isfinite(ev.loss) and ev.frames > 0 for ev in per_seed[0].values())
-    assert "Table 1 over seeds [0]" in text and all(row in text for row in ablation.ROWS)
+    assert "Table 1 over seeds [0]" in text and all(row in text for row in [*ablation.ROWS, ablation.PROBE_ROW])
 
     # a trial is ablation.py's chain run in this process, weight for weight
     cfg = draccus.parse(ablation.AblationConfig, args=[*data, *BUDGET, f"--output_dir={tmp_path / 'local'}"])

@@ -18,6 +18,7 @@ from torch import nn
 
 from vibeact import schema, tactile
 from vibeact.audio.features import NUM_AMPLITUDE_SCALARS, FeatureConfig, FeatureStats, TactileFeatures
+from vibeact.data.training import AudioWindowDataset
 from vibeact.estimator.model import MAGNITUDE_UNIT, OUTPUT_KEYS
 
 
@@ -104,6 +105,18 @@ def ridge_regression(x: torch.Tensor, y: torch.Tensor, l2: float) -> tuple[torch
     w = torch.linalg.solve(xc.T @ xc + l2 * len(y) * torch.eye(d, dtype=xc.dtype), xc.T @ (y - ym).double())
     w = w.float()
     return w, ym - xm @ w
+
+
+def fit_probe_on_episodes(ds, episodes: Sequence[int], stats: FeatureStats, frame_stride: int, seed: int,
+                          **kw) -> LinearProbe:
+    """A probe fitted on every ``frame_stride``-th frame of each of ``ds``'s ``episodes`` (a random offset per
+    episode, drawn with ``seed``), labels as the training windows carry them."""
+    keys = (schema.LABEL_ONSET_KEY, schema.LABEL_SLIP_KEY, schema.LABEL_SLIP_SPEED_KEY)
+    windows = AudioWindowDataset(ds, list(episodes), keys=keys)
+    rng = np.random.default_rng(seed)
+    picks = np.concatenate([np.arange(a, b)[int(rng.integers(frame_stride))::frame_stride]
+                            for a, b in zip(windows.episode_from, windows.episode_to, strict=True)])
+    return fit_probe(windows, stats, picks, **kw)
 
 
 def fit_probe(windows, stats: FeatureStats, indices: Sequence[int], *, features: FeatureConfig | None = None,

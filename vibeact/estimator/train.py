@@ -632,6 +632,11 @@ def _trainable_episodes(cfg: TrainConfig, spec: DatasetConfig, ds: VibeactDatase
     return [e for e in episodes if e not in held]
 
 
+def training_split(cfg: TrainConfig, spec: DatasetConfig, ds: VibeactDataset) -> tuple[list[int], list[int]]:
+    """The (training, validation) episodes a run of ``cfg`` uses of the dataset ``spec`` (opened as ``ds``)."""
+    return split_episodes(_trainable_episodes(cfg, spec, ds), cfg.val_fraction, cfg.seed)
+
+
 def train(cfg: TrainConfig) -> TrainReport:
     """Run one training stage (see the module docstring); returns the report, checkpoints under ``output_dir``."""
     if cfg.stage not in STAGES:
@@ -652,8 +657,7 @@ def train(cfg: TrainConfig) -> TrainReport:
     # data: episode-level splits of every training dataset
     specs = [cfg.dataset] + ([cfg.finetune_dataset] if cfg.stage == "joint" else [])
     datasets = [open_config_dataset(d, cache) for d in specs]
-    splits = [split_episodes(_trainable_episodes(cfg, spec, ds), cfg.val_fraction, cfg.seed)
-              for spec, ds in zip(specs, datasets, strict=True)]
+    splits = [training_split(cfg, spec, ds) for spec, ds in zip(specs, datasets, strict=True)]
     sources = [_Source(ds, tr, LABEL_SAMPLE_KEYS) for ds, (tr, _) in zip(datasets, splits, strict=True)]
     # validation: the last dataset's held-out episodes (the fine-tune set in joint training)
     val_ds, val_eps = datasets[-1], splits[-1][1]
