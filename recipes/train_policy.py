@@ -11,7 +11,8 @@
 
 Writes to ``--output_dir`` (default ``outputs/policies/<task>/<tactile>/seed<k>``): ``eval.csv`` (timesteps,
 mean return, success rate, drop rate every ``--eval_every`` steps), ``train.csv`` (the training episodes' mean
-return per rollout), ``last.zip`` (also every ``--checkpoint_every`` steps; written atomically, so a killed run
+return per rollout), ``updates.csv`` (per PPO update: KL, clip fraction, entropy, action std, explained variance,
+losses), ``last.zip`` (also every ``--checkpoint_every`` steps; written atomically, so a killed run
 resumes from it and drops the log rows that came after it), ``best.zip`` (SB3 zips, loaded with
 ``vibeact.policy.ppo.load_ppo``) and ``learning_curve.png``. Every PPO setting is a flag (``--n_steps``,
 ``--batch_size``, ``--learning_rate``, …; the network widths under ``--policy.*``). ``--env_id`` overrides the

@@ -187,6 +187,14 @@ def test_a_killed_run_resumes_from_its_checkpoint_and_drops_the_rows_logged_afte
     assert [r["timesteps"] for r in read_eval_csv(out / "eval.csv")] == [64, 128]
     steps = [int(line.split(",")[0]) for line in (out / "train.csv").read_text().splitlines()[1:]]
     assert steps == [32, 64, 96, 128]  # 96 logged once: by the training that reached it again
+    # one updates.csv row per PPO update, at the step count it ran at; 96 logged once; the last row is the
+    # final update's: its action std is the saved policy's
+    rows = [line.split(",") for line in (out / "updates.csv").read_text().splitlines()]
+    assert [int(r[0]) for r in rows[1:]] == [32, 64, 96, 128]
+    last = dict(zip(rows[0], map(float, rows[-1]), strict=True))
+    final = load_ppo(out / "last.zip", device="cpu")
+    assert last["std"] == pytest.approx(float(final.policy.log_std.detach().exp().mean()), rel=1e-5)
+    assert 0 <= last["clip_fraction"] <= 1 and last["n_updates"] > 0
     assert not list(out.glob(".*tmp*"))  # no temporary checkpoint left behind
 
 

@@ -87,6 +87,11 @@ class ProgressBar(BaseCallback):
         self.bar.close()
 
 
+#: the per-update statistics of ``updates.csv`` (SB3's ``train/*`` records)
+UPDATE_COLUMNS = ("n_updates", "approx_kl", "clip_fraction", "entropy_loss", "std", "explained_variance",
+                  "value_loss", "policy_gradient_loss")
+
+
 class PeriodicEval(BaseCallback):
     """Every ``eval_every`` steps (and at the end): evaluate on ``eval_env``, append to ``eval.csv``, save
     ``last.zip`` and, on a new best (success rate, then mean return), ``best.zip``; redraw the curve."""
@@ -98,6 +103,8 @@ class PeriodicEval(BaseCallback):
         #: killed run resumes close to where it stopped
         self.checkpoint_every = checkpoint_every
         self.train_csv = Path(output_dir) / "train.csv"
+        self.updates_csv = Path(output_dir) / "updates.csv"
+        self._logged_update = -1
         self.eval_env = eval_env
         self.dir = Path(output_dir)
         self.eval_every = eval_every
@@ -114,6 +121,8 @@ class PeriodicEval(BaseCallback):
         # a resumed run continues from last.zip: rows logged after that checkpoint belong to lost training
         truncate_csv(self.csv, self.num_timesteps)
         truncate_csv(self.train_csv, self.num_timesteps)
+        truncate_csv(self.updates_csv, self.num_timesteps)
+        self._logged_update = self.num_timesteps
         self._next_ckpt = self._after(self.checkpoint_every)
         if self.csv.exists():  # resumed run: keep the best score and the eval schedule
             rows = read_eval_csv(self.csv)
@@ -131,6 +140,7 @@ class PeriodicEval(BaseCallback):
         return (self.num_timesteps // every + 1) * every if every > 0 else None
 
     def _on_rollout_end(self) -> None:
+        self.log_update(self.num_timesteps - self.model.n_steps * self.model.n_envs)
         self.log_rollout()
         if self._next is not None and self.num_timesteps >= self._next:
             self.run_eval()
@@ -152,7 +162,24 @@ class PeriodicEval(BaseCallback):
             length = sum(e["l"] for e in ep) / len(ep) if ep else math.nan
             f.write(f"{self.num_timesteps},{len(ep)},{ret:.6g},{length:.6g}\n")
 
+    def log_update(self, timesteps: int) -> None:
+        """One ``updates.csv`` row per PPO update, at the step count it ran at (the end of the rollout it
+        learnt from): what SB3's ``train()`` recorded (KL, clip fraction, entropy, action std, explained
+        variance, losses, updates so far). They are still in the logger at the next rollout's end (SB3 dumps
+        them before the next update) and at the end of training."""
+        values = self.model.logger.name_to_value
+        if timesteps <= self._logged_update or "train/approx_kl" not in values:
+            return
+        self._logged_update = timesteps
+        new = not self.updates_csv.exists()
+        with self.updates_csv.open("a", newline="") as f:
+            if new:
+                f.write("timesteps," + ",".join(UPDATE_COLUMNS) + "\n")
+            f.write(f"{timesteps}," + ",".join(f"{float(values.get('train/' + k, math.nan)):.6g}"
+                                               for k in UPDATE_COLUMNS) + "\n")
+
     def _on_training_end(self) -> None:
+        self.log_update(self.num_timesteps)
         if self.num_timesteps != self.last_eval:
             self.run_eval()
 
