@@ -23,6 +23,8 @@ per seed of ``--seeds`` and the table gives mean ± sample std over the seeds. `
 interrupted ablation: every stage resumes from its ``last/`` folder and a finished stage is not retrained, so
 seeds run as separate jobs (one ``--seeds=[k]`` each, or one output directory per job whose ``seed{k}``
 folders are gathered into one) are scored into one table by a last call with every seed and ``--resume=true``.
+``--score_only=true`` trains nothing and scores each row over the seeds whose stages of that row have finished
+(the table names them), e.g. when a budget ran out part-way through a seed.
 
 Defaults are the paper's budget (100 epochs per stage, 3e-4 / 3e-5, all frames, 3 seeds); ``--quick=true`` is a
 minute-scale smoke run whose numbers say nothing about the method; ``--budget=cpu`` gives every stage the CPU
@@ -33,6 +35,7 @@ printed with the table.
 from __future__ import annotations
 
 import copy
+import json
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +50,7 @@ from vibeact.estimator.model import TactileEstimator
 from vibeact.estimator.probe import fit_probe_on_episodes
 from vibeact.estimator.train import (
     DEFAULT_LR,
+    STATE_FILE,
     DatasetConfig,
     Evaluation,
     TrainConfig,
@@ -93,6 +97,8 @@ class AblationConfig:
     budget: str | None = None
     #: continue every stage from its last/ folder (a finished stage is not retrained)
     resume: bool = False
+    #: train nothing: score the rows whose stages have finished, each over the seeds that have it
+    score_only: bool = False
     #: the linear-probe row, and the stride of its training windows (every k-th frame)
     probe: bool = True
     probe_frame_stride: int = 5
@@ -176,6 +182,28 @@ def row_checkpoints(output_dir: str | Path, seed: int) -> dict[str, Path]:
             **{f"ST {tag}": out / f"finetune_{chain}" / "best" for chain, tag in TAGS.items()}}
 
 
+def finished(stage_dir: Path) -> bool:
+    """Whether the training stage in ``stage_dir`` ran to the end of its schedule (its ``last/`` state)."""
+    path = Path(stage_dir) / "last" / STATE_FILE
+    if not path.is_file():
+        return False
+    state = json.loads(path.read_text())
+    max_steps = state["config"].get("max_steps")
+    if max_steps is not None:
+        return int(state["step"]) >= int(max_steps)
+    return int(state["epoch"]) >= int(state["config"]["epochs"])
+
+
+def finished_rows(output_dir: str | Path, seed: int) -> list[str]:
+    """The rows of one seed whose every stage has finished (an ST row: its fine-tune, which follows its
+    pretraining; the probe: ST IE+IH's)."""
+    out = Path(output_dir) / f"seed{seed}"
+    stages = {"PT": ["pretrain_ie_ih"], "JT": ["joint_ie_ih"],
+              **{f"ST {tag}": [f"pretrain_{chain}", f"finetune_{chain}"] for chain, tag in TAGS.items()},
+              PROBE_ROW: ["pretrain_ie_ih", "finetune_ie_ih"]}
+    return [row for row, names in stages.items() if all(finished(out / n) for n in names)]
+
+
 def probe_for(cfg: AblationConfig, seed: int, runs: dict[str, Path], ds, test: list[int]):
     """The probe row's model of one seed: fitted on the training episodes of the seed's ST IE+IH fine-tune
     (the same split its network trained on) with that checkpoint's feature statistics."""
@@ -186,12 +214,13 @@ def probe_for(cfg: AblationConfig, seed: int, runs: dict[str, Path], ds, test: l
 
 
 def score_rows(cfg: AblationConfig, runs: dict[str, Path], ds, test: list[int],
-               seed: int | None = None) -> dict[str, Evaluation]:
-    """Every row's checkpoint scored on the fine-tune set's test episodes (with ``seed`` and ``cfg.probe``, the
-    probe row too)."""
+               seed: int | None = None, only: list[str] | None = None) -> dict[str, Evaluation]:
+    """Every row's checkpoint (or the rows ``only``) scored on the fine-tune set's test episodes (with ``seed``
+    and ``cfg.probe``, the probe row too)."""
     device = resolve_device(cfg.device)
-    models = {row: TactileEstimator.from_pretrained(str(runs[row])) for row in ROWS}
-    if cfg.probe and seed is not None:
+    want = [*ROWS, PROBE_ROW] if only is None else only
+    models = {row: TactileEstimator.from_pretrained(str(runs[row])) for row in ROWS if row in want}
+    if cfg.probe and seed is not None and PROBE_ROW in want:
         models[PROBE_ROW] = probe_for(cfg, seed, runs, ds, test)
     return {row: evaluate_all(model.to(device), ds, test, frame_stride=cfg.eval_frame_stride,
                               batch_size=cfg.batch_size, device=device, progress=cfg.progress)
@@ -205,14 +234,23 @@ def main(argv: list[str] | None = None) -> AblationResult:
     ds, test = test_split(cfg)
     rows: dict[str, list[Evaluation]] = {row: [] for row in (*ROWS, *([PROBE_ROW] if cfg.probe else []))}
     reports: dict[int, dict[str, TrainReport]] = {}
+    scored: dict[str, list[int]] = {row: [] for row in rows}
     for seed in cfg.seeds:
-        reports[seed] = dict(kv for chain in CHAINS for kv in train_chain(cfg, chain, seed, test))
-        for row, ev in score_rows(cfg, row_checkpoints(cfg.output_dir, seed), ds, test, seed).items():
+        only = finished_rows(cfg.output_dir, seed) if cfg.score_only else None
+        if not cfg.score_only:
+            reports[seed] = dict(kv for chain in CHAINS for kv in train_chain(cfg, chain, seed, test))
+        for row, ev in score_rows(cfg, row_checkpoints(cfg.output_dir, seed), ds, test, seed, only).items():
             rows[row].append(ev)
+            scored[row].append(seed)
+    rows = {row: evs for row, evs in rows.items() if evs}
+    if not rows:
+        raise VibeactDataError("no finished row to score", file=Path(cfg.output_dir), field="seeds",
+                               expected="a seed whose pretrain_ie_ih stage has finished",
+                               found=f"seeds {list(cfg.seeds)}")
     result = AblationResult(test, list(cfg.seeds), rows, reports)
 
     every = [r for per_seed in reports.values() for r in per_seed.values()]
-    frames = {k: r.train_frames_per_epoch for k, r in reports[cfg.seeds[0]].items()}
+    frames = {k: r.train_frames_per_epoch for k, r in next(iter(reports.values()), {}).items()}
     rates = [r.samples_per_s for r in every if np.isfinite(r.samples_per_s)]  # resumed stages did not train
     speed = f"{np.mean(rates):.1f}" if rates else UNDEFINED
     what = (f"--budget={cfg.budget} (train.BUDGETS)" if cfg.budget
@@ -221,13 +259,13 @@ def main(argv: list[str] | None = None) -> AblationResult:
           f"batch {cfg.batch_size}, frames/episode {cfg.frames_per_episode or 'all'}, stride {cfg.frame_stride}; "
           f"training frames per epoch: " + ", ".join(f"{k} {v}" for k, v in frames.items()) +
           f"; {speed} training samples/s (stages trained in this call); seeds {list(cfg.seeds)})")
-    ev0 = rows[ROWS[0]][0]
-    val = sorted({e for r in every for e in r.val_episodes})
+    ev0 = next(iter(rows.values()))[0]
+    val = sorted({e for r in every for e in r.val_episodes}) if every else "each run's own"
     print(f"scored on {ds.repo_id} test episodes {test} (never trained or validated on; validation episodes "
           f"used for checkpoint selection: {val}): {ev0.frames} frames"
           + (f" (every {ev0.frame_stride}th)" if ev0.frame_stride > 1 else "")
           + "; onset F1 ±1 frame; MAE over reference-slipping frames")
-    print(table(rows))
+    print(table(rows, {row: scored[row] for row in rows}))
     return result
 
 
@@ -269,9 +307,10 @@ def _cells(evals: list[Evaluation], reference: str) -> list[str]:
     return out
 
 
-def table(rows: dict[str, list[Evaluation]]) -> str:
+def table(rows: dict[str, list[Evaluation]], seeds: dict[str, list[int]] | None = None) -> str:
     """Per row, against the labels and then the world truth: pooled F1s, the per-finger means (over the n
-    fingers with a defined score) and the pooled MAE, each mean ± std over the seeds; the support above."""
+    fingers with a defined score) and the pooled MAE, each mean ± std over the seeds (``seeds``: which, per
+    row, named when the rows differ); the support above."""
     first = next(iter(rows.values()))[0]
     lines = [support_line("vs labels", first.labels)]
     if first.truth is not None:
@@ -291,8 +330,12 @@ def table(rows: dict[str, list[Evaluation]]) -> str:
     lines.append(line("row", heads))
     lines.append("-" * len(lines[-1]))
     lines += [line(row, c) for row, c in cells.items()]
-    n = len(next(iter(rows.values())))
-    lines.append(f"mean ± sample std over {n} seed(s); (n) = fingers with a defined score; {UNDEFINED} = "
+    counts = {len(evals) for evals in rows.values()}
+    if len(counts) == 1 and (seeds is None or len({tuple(v) for v in seeds.values()}) == 1):
+        over = f"{counts.pop()} seed(s)"
+    else:
+        over = "the seeds " + "; ".join(f"{row} {seeds[row] if seeds else len(evals)}" for row, evals in rows.items())
+    lines.append(f"mean ± sample std over {over}; (n) = fingers with a defined score; {UNDEFINED} = "
                  "nothing to find and nothing found")
     return "\n".join(lines)
 

@@ -79,6 +79,7 @@ def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_no
     """The probe row is a probe fitted on the ST IE+IH network's own training episodes (its report, not the
     validation or test episodes) with its statistics; ``--resume=true`` retrains no finished stage and a
     stage lost before it ran is trained again, weight for weight."""
+    import json
     import shutil
 
     import torch
@@ -125,9 +126,46 @@ def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_no
         joint = out / "seed0" / "joint_ie_ih"
         before = (joint / "best" / WEIGHTS_FILE).read_bytes()
         shutil.rmtree(joint)
+        # --score_only: nothing trained, the joint row (lost) left out, the others as scored before
+        part = ablation.main([*args, "--score_only=true"])
+        assert not joint.exists() and list(part.rows) == [r for r in first.rows if r != "JT"]
+        assert all(part.rows[row][0].labels == first.rows[row][0].labels for row in part.rows)
+        state = out / "seed0" / "finetune_se_sh" / "last" / "training_state.json"
+        saved = state.read_text()
+        unfinished = json.loads(saved)
+        unfinished["epoch"] = 0
+        state.write_text(json.dumps(unfinished))  # a stage stopped before its last epoch is not scored
+        assert "ST SE+SH" not in ablation.main([*args, "--score_only=true"]).rows
+        state.write_text(saved)
         third = ablation.main([*args, "--resume=true"])
         assert (joint / "best" / WEIGHTS_FILE).read_bytes() == before
         trained = {k for k, r in third.reports[0].items() if not np.isnan(r.samples_per_s)}
         assert trained == {"joint IE+IH"}
     finally:
         torch.set_num_threads(threads)
+
+
+def test_a_stage_is_finished_at_its_step_budget_or_its_last_epoch(tmp_path, load_recipe):
+    import json
+
+    ablation = load_recipe("ablation")
+
+    def stage(name: str, **state) -> object:
+        (tmp_path / name / "last").mkdir(parents=True)
+        (tmp_path / name / "last" / "training_state.json").write_text(json.dumps(state))
+        return tmp_path / name
+
+    # a --budget stage ends at max_steps (inside an epoch), whatever its epoch count; an epoch stage at epochs
+    assert not ablation.finished(stage("a", step=799, epoch=9, config={"max_steps": 800, "epochs": 100}))
+    assert ablation.finished(stage("b", step=800, epoch=9, config={"max_steps": 800, "epochs": 100}))
+    assert not ablation.finished(stage("c", step=90, epoch=2, config={"max_steps": None, "epochs": 3}))
+    assert ablation.finished(stage("d", step=135, epoch=3, config={"max_steps": None, "epochs": 3}))
+    assert not ablation.finished(tmp_path / "never_started")
+
+
+def test_table_names_each_rows_seeds_when_they_differ(load_recipe):
+    ablation = load_recipe("ablation")
+    ev = _evaluation([(1, 0, 0)] * 4, [(1, 0, 0)] * 4)
+    assert "over 2 seed(s)" in ablation.table({"PT": [ev, ev], "JT": [ev, ev]}, {"PT": [0, 1], "JT": [0, 1]})
+    text = ablation.table({"PT": [ev, ev, ev], "JT": [ev, ev]}, {"PT": [0, 1, 2], "JT": [0, 1]})
+    assert "over the seeds PT [0, 1, 2]; JT [0, 1]" in text
