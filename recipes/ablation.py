@@ -130,7 +130,7 @@ def stage(cfg: AblationConfig, seed: int, name: str, test: list[int], **kw) -> T
                        seed=seed, progress=cfg.progress, output_dir=str(Path(cfg.output_dir) / f"seed{seed}" / name),
                        audio_cache_dir=str(Path(cfg.output_dir) / "audio_cache"),
                        test_dataset=copy.copy(cfg.finetune_dataset), test_episodes=list(test),
-                       resume=cfg.resume, **kw)
+                       **{"resume": cfg.resume, **kw})
     return budget(tc, cfg.budget) if cfg.budget else tc
 
 
@@ -171,8 +171,11 @@ def train_chain(cfg: AblationConfig, chain: str, seed: int, test: list[int]) -> 
     r = train(stage(cfg, seed, f"pretrain_{chain}", test, stage="pretrain", dataset=pre, variant=chain,
                     lr=cfg.pretrain_lr))
     yield f"pretrain {TAGS[chain]}", r
+    # a fine-tune saved before its pretraining was (re)trained in this call started from other weights
+    resume = cfg.resume and not np.isfinite(r.samples_per_s)
     yield f"finetune {TAGS[chain]}", train(stage(cfg, seed, f"finetune_{chain}", test, stage="finetune",
-                                                 dataset=fin, init_from=str(r.best_dir), lr=cfg.finetune_lr))
+                                                 dataset=fin, init_from=str(r.best_dir), lr=cfg.finetune_lr,
+                                                 resume=resume))
 
 
 def row_checkpoints(output_dir: str | Path, seed: int) -> dict[str, Path]:
@@ -182,26 +185,29 @@ def row_checkpoints(output_dir: str | Path, seed: int) -> dict[str, Path]:
             **{f"ST {tag}": out / f"finetune_{chain}" / "best" for chain, tag in TAGS.items()}}
 
 
-def finished(stage_dir: Path) -> bool:
-    """Whether the training stage in ``stage_dir`` ran to the end of its schedule (its ``last/`` state)."""
-    path = Path(stage_dir) / "last" / STATE_FILE
+def finished(tc: TrainConfig) -> bool:
+    """Whether the stage ``tc`` has run to the end of *its* schedule (``max_steps``, else ``epochs``; its
+    ``last/`` state), so a run to a shorter schedule than this call's does not count."""
+    path = Path(tc.output_dir) / "last" / STATE_FILE
     if not path.is_file():
         return False
     state = json.loads(path.read_text())
-    max_steps = state["config"].get("max_steps")
-    if max_steps is not None:
-        return int(state["step"]) >= int(max_steps)
-    return int(state["epoch"]) >= int(state["config"]["epochs"])
+    if tc.max_steps is not None:
+        return int(state["step"]) >= tc.max_steps
+    return int(state["epoch"]) >= tc.epochs
 
 
-def finished_rows(output_dir: str | Path, seed: int) -> list[str]:
-    """The rows of one seed whose every stage has finished (an ST row: its fine-tune, which follows its
-    pretraining; the probe: ST IE+IH's)."""
-    out = Path(output_dir) / f"seed{seed}"
+def finished_rows(cfg: AblationConfig, seed: int, test: list[int]) -> list[str]:
+    """The rows of one seed whose every stage has finished this call's schedule (an ST row: its pretraining
+    and fine-tune; the probe: ST IE+IH's)."""
     stages = {"PT": ["pretrain_ie_ih"], "JT": ["joint_ie_ih"],
               **{f"ST {tag}": [f"pretrain_{chain}", f"finetune_{chain}"] for chain, tag in TAGS.items()},
               PROBE_ROW: ["pretrain_ie_ih", "finetune_ie_ih"]}
-    return [row for row, names in stages.items() if all(finished(out / n) for n in names)]
+
+    def done(name: str) -> bool:
+        return finished(stage(cfg, seed, name, test, stage=name.split("_")[0], dataset=cfg.pretrain_dataset))
+
+    return [row for row, names in stages.items() if all(done(n) for n in names)]
 
 
 def probe_for(cfg: AblationConfig, seed: int, runs: dict[str, Path], ds, test: list[int]):
@@ -236,7 +242,7 @@ def main(argv: list[str] | None = None) -> AblationResult:
     reports: dict[int, dict[str, TrainReport]] = {}
     scored: dict[str, list[int]] = {row: [] for row in rows}
     for seed in cfg.seeds:
-        only = finished_rows(cfg.output_dir, seed) if cfg.score_only else None
+        only = finished_rows(cfg, seed, test) if cfg.score_only else None
         if not cfg.score_only:
             reports[seed] = dict(kv for chain in CHAINS for kv in train_chain(cfg, chain, seed, test))
         for row, ev in score_rows(cfg, row_checkpoints(cfg.output_dir, seed), ds, test, seed, only).items():
@@ -244,8 +250,8 @@ def main(argv: list[str] | None = None) -> AblationResult:
             scored[row].append(seed)
     rows = {row: evs for row, evs in rows.items() if evs}
     if not rows:
-        raise VibeactDataError("no finished row to score", file=Path(cfg.output_dir), field="seeds",
-                               expected="a seed whose pretrain_ie_ih stage has finished",
+        raise VibeactDataError("no finished row to score", file=Path(cfg.output_dir),
+                               expected="a stage whose last/ state is at its max_steps or last epoch",
                                found=f"seeds {list(cfg.seeds)}")
     result = AblationResult(test, list(cfg.seeds), rows, reports)
 
@@ -257,8 +263,9 @@ def main(argv: list[str] | None = None) -> AblationResult:
             else f"{cfg.epochs} epoch(s) per stage, lr {cfg.pretrain_lr:g} / {cfg.finetune_lr:g}")
     print(f"\nTable 1 (budget: {what}, "
           f"batch {cfg.batch_size}, frames/episode {cfg.frames_per_episode or 'all'}, stride {cfg.frame_stride}; "
-          f"training frames per epoch: " + ", ".join(f"{k} {v}" for k, v in frames.items()) +
-          f"; {speed} training samples/s (stages trained in this call); seeds {list(cfg.seeds)})")
+          + ("training frames per epoch: " + ", ".join(f"{k} {v}" for k, v in frames.items())
+             + f"; {speed} training samples/s (stages trained in this call)" if frames
+             else "nothing trained (--score_only)") + f"; seeds {list(cfg.seeds)})")
     ev0 = next(iter(rows.values()))[0]
     val = sorted({e for r in every for e in r.val_episodes}) if every else "each run's own"
     print(f"scored on {ds.repo_id} test episodes {test} (never trained or validated on; validation episodes "

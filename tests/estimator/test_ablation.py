@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from vibeact import metrics
+from vibeact.errors import VibeactDataError
 from vibeact.estimator.train import Evaluation
 
 
@@ -123,13 +124,6 @@ def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_no
         assert all(np.isnan(r.samples_per_s) for r in again.reports[0].values())
         assert all(again.rows[row][0].labels == first.rows[row][0].labels for row in first.rows)
 
-        joint = out / "seed0" / "joint_ie_ih"
-        before = (joint / "best" / WEIGHTS_FILE).read_bytes()
-        shutil.rmtree(joint)
-        # --score_only: nothing trained, the joint row (lost) left out, the others as scored before
-        part = ablation.main([*args, "--score_only=true"])
-        assert not joint.exists() and list(part.rows) == [r for r in first.rows if r != "JT"]
-        assert all(part.rows[row][0].labels == first.rows[row][0].labels for row in part.rows)
         state = out / "seed0" / "finetune_se_sh" / "last" / "training_state.json"
         saved = state.read_text()
         unfinished = json.loads(saved)
@@ -137,10 +131,25 @@ def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_no
         state.write_text(json.dumps(unfinished))  # a stage stopped before its last epoch is not scored
         assert "ST SE+SH" not in ablation.main([*args, "--score_only=true"]).rows
         state.write_text(saved)
+        # a run to a shorter schedule than this call's is not finished either
+        with pytest.raises(VibeactDataError, match="no finished row"):
+            ablation.main([*args, "--score_only=true", "--epochs=2"])
+
+        joint, pre = out / "seed0" / "joint_ie_ih", out / "seed0" / "pretrain_se_sh"
+        before = {d: (d / "best" / WEIGHTS_FILE).read_bytes() for d in (joint, out / "seed0" / "finetune_se_sh")}
+        shutil.rmtree(joint)
+        shutil.rmtree(pre)
+        # --score_only: nothing trained, the rows with a lost stage left out, the others as scored before
+        part = ablation.main([*args, "--score_only=true"])
+        assert not joint.exists() and not pre.exists()
+        assert list(part.rows) == [r for r in first.rows if r not in ("JT", "ST SE+SH")]
+        assert all(part.rows[row][0].labels == first.rows[row][0].labels for row in part.rows)
+        # --resume: the lost stages trained again, weight for weight, and the fine-tune after a retrained
+        # pretraining with them (its saved state started from the lost pretraining's weights)
         third = ablation.main([*args, "--resume=true"])
-        assert (joint / "best" / WEIGHTS_FILE).read_bytes() == before
+        assert all((d / "best" / WEIGHTS_FILE).read_bytes() == b for d, b in before.items())
         trained = {k for k, r in third.reports[0].items() if not np.isnan(r.samples_per_s)}
-        assert trained == {"joint IE+IH"}
+        assert trained == {"joint IE+IH", "pretrain SE+SH", "finetune SE+SH"}
     finally:
         torch.set_num_threads(threads)
 
@@ -148,19 +157,24 @@ def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_no
 def test_a_stage_is_finished_at_its_step_budget_or_its_last_epoch(tmp_path, load_recipe):
     import json
 
+    from vibeact.estimator.train import TrainConfig
+
     ablation = load_recipe("ablation")
 
-    def stage(name: str, **state) -> object:
+    def stage(name: str, **state) -> str:
         (tmp_path / name / "last").mkdir(parents=True)
         (tmp_path / name / "last" / "training_state.json").write_text(json.dumps(state))
-        return tmp_path / name
+        return str(tmp_path / name)
 
-    # a --budget stage ends at max_steps (inside an epoch), whatever its epoch count; an epoch stage at epochs
-    assert not ablation.finished(stage("a", step=799, epoch=9, config={"max_steps": 800, "epochs": 100}))
-    assert ablation.finished(stage("b", step=800, epoch=9, config={"max_steps": 800, "epochs": 100}))
-    assert not ablation.finished(stage("c", step=90, epoch=2, config={"max_steps": None, "epochs": 3}))
-    assert ablation.finished(stage("d", step=135, epoch=3, config={"max_steps": None, "epochs": 3}))
-    assert not ablation.finished(tmp_path / "never_started")
+    # a --budget stage ends at max_steps (inside an epoch), whatever its epoch count; an epoch stage at epochs;
+    # judged by this call's schedule, not the one the stage was run with
+    assert not ablation.finished(TrainConfig(output_dir=stage("a", step=799, epoch=9), max_steps=800))
+    b = stage("b", step=800, epoch=9)
+    assert ablation.finished(TrainConfig(output_dir=b, max_steps=800))
+    assert not ablation.finished(TrainConfig(output_dir=b, max_steps=1200))
+    assert not ablation.finished(TrainConfig(output_dir=stage("c", step=90, epoch=2), epochs=3))
+    assert ablation.finished(TrainConfig(output_dir=stage("d", step=135, epoch=3), epochs=3))
+    assert not ablation.finished(TrainConfig(output_dir=str(tmp_path / "never_started"), epochs=3))
 
 
 def test_table_names_each_rows_seeds_when_they_differ(load_recipe):

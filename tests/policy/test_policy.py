@@ -171,6 +171,8 @@ def test_a_killed_run_resumes_from_its_checkpoint_and_drops_the_rows_logged_afte
         def _on_rollout_end(self) -> None:
             seen.append(load_ppo(out / "last.zip", device="cpu").num_timesteps if (out / "last.zip").exists()
                         else -1)
+            if self.num_timesteps == 64:  # saved at the rollout's end, before the update on that rollout
+                shutil.copy(out / "last.zip", tmp_path / "at64_before_update.zip")
 
     # one rollout is 2 envs × 16 steps: checkpoints every 32 steps land at every rollout end, with no evaluation
     train.train(train.draccus.parse(train.TrainPolicyConfig, args=[*argv, "--total_steps=64",
@@ -195,6 +197,14 @@ def test_a_killed_run_resumes_from_its_checkpoint_and_drops_the_rows_logged_afte
     final = load_ppo(out / "last.zip", device="cpu")
     assert last["std"] == pytest.approx(float(final.policy.log_std.detach().exp().mean()), rel=1e-5)
     assert 0 <= last["clip_fraction"] <= 1 and last["n_updates"] > 0
+    # resumed from a checkpoint taken before the update at 64: that update never happens in the resumed run,
+    # so its row (logged by the lost training) goes, though its step count is the checkpoint's
+    shutil.copy(tmp_path / "at64_before_update.zip", out / "last.zip")
+    train.main([*argv, "--total_steps=128", "--resume=true"])
+    rows = [line.split(",") for line in (out / "updates.csv").read_text().splitlines()[1:]]
+    assert [int(r[0]) for r in rows] == [32, 96, 128]
+    counts = [int(r[1]) for r in rows]
+    assert counts == sorted(set(counts))  # no update counted twice
     assert not list(out.glob(".*tmp*"))  # no temporary checkpoint left behind
 
 

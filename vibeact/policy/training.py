@@ -121,7 +121,9 @@ class PeriodicEval(BaseCallback):
         # a resumed run continues from last.zip: rows logged after that checkpoint belong to lost training
         truncate_csv(self.csv, self.num_timesteps)
         truncate_csv(self.train_csv, self.num_timesteps)
-        truncate_csv(self.updates_csv, self.num_timesteps)
+        # by update count: a checkpoint saved at a rollout's end precedes that rollout's update, which the
+        # resumed run never makes (it collects a fresh rollout), so its row goes even at the checkpoint's step
+        truncate_csv(self.updates_csv, self.model._n_updates, column="n_updates")
         self._logged_update = self.num_timesteps
         self._next_ckpt = self._after(self.checkpoint_every)
         if self.csv.exists():  # resumed run: keep the best score and the eval schedule
@@ -175,8 +177,8 @@ class PeriodicEval(BaseCallback):
         with self.updates_csv.open("a", newline="") as f:
             if new:
                 f.write("timesteps," + ",".join(UPDATE_COLUMNS) + "\n")
-            f.write(f"{timesteps}," + ",".join(f"{float(values.get('train/' + k, math.nan)):.6g}"
-                                               for k in UPDATE_COLUMNS) + "\n")
+            f.write(f"{timesteps},{int(values['train/n_updates'])}," + ",".join(
+                f"{float(values.get('train/' + k, math.nan)):.6g}" for k in UPDATE_COLUMNS[1:]) + "\n")
 
     def _on_training_end(self) -> None:
         self.log_update(self.num_timesteps)
@@ -201,14 +203,14 @@ class PeriodicEval(BaseCallback):
         return stats
 
 
-def truncate_csv(path: Path, max_timesteps: int) -> None:
-    """Drop the rows of a log whose ``timesteps`` exceed ``max_timesteps`` (atomic rewrite; no-op when none)."""
+def truncate_csv(path: Path, max_timesteps: int, column: str = "timesteps") -> None:
+    """Drop the rows of a log whose ``column`` exceeds ``max_timesteps`` (atomic rewrite; no-op when none)."""
     if not path.exists():
         return
     lines = path.read_text().splitlines(keepends=True)
     if not lines:
         return
-    col = lines[0].rstrip("\n").split(",").index("timesteps")
+    col = lines[0].rstrip("\n").split(",").index(column)
     keep = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and int(float(ln.split(",")[col])) <= max_timesteps]
     if len(keep) == len(lines):
         return
