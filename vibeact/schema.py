@@ -102,6 +102,8 @@ LABEL_TACTILE_KEY: Final = "label.tactile"  # z: [b, m, e] x 4 fingers, the pape
 #: Raw per-finger quantities: every tactile variant can be recomputed from these without a replay.
 LABEL_RAW_KEYS: Final = (LABEL_CONTACT_KEY, LABEL_NORMAL_FORCE_KEY, LABEL_SLIP_SPEED_KEY)
 LABEL_KEYS: Final = (*LABEL_RAW_KEYS, LABEL_ONSET_KEY, LABEL_SLIP_KEY, LABEL_TACTILE_KEY)
+#: The labels the estimator (and its linear probe) learns from: onset, slip presence, slip speed.
+ESTIMATOR_LABEL_KEYS: Final = (LABEL_ONSET_KEY, LABEL_SLIP_KEY, LABEL_SLIP_SPEED_KEY)
 
 # Ground truth of a simulated world (synthetic rig only), same meaning and units as the raw labels.
 TRUTH_CONTACT_KEY: Final = "truth.contact"

@@ -111,8 +111,7 @@ def fit_probe_on_episodes(ds, episodes: Sequence[int], stats: FeatureStats, fram
                           **kw) -> LinearProbe:
     """A probe fitted on every ``frame_stride``-th frame of each of ``ds``'s ``episodes`` (a random offset per
     episode, drawn with ``seed``), labels as the training windows carry them."""
-    keys = (schema.LABEL_ONSET_KEY, schema.LABEL_SLIP_KEY, schema.LABEL_SLIP_SPEED_KEY)
-    windows = AudioWindowDataset(ds, list(episodes), keys=keys)
+    windows = AudioWindowDataset(ds, list(episodes), keys=schema.ESTIMATOR_LABEL_KEYS)
     rng = np.random.default_rng(seed)
     picks = np.concatenate([np.arange(a, b)[int(rng.integers(frame_stride))::frame_stride]
                             for a, b in zip(windows.episode_from, windows.episode_to, strict=True)])
@@ -125,7 +124,7 @@ def fit_probe(windows, stats: FeatureStats, indices: Sequence[int], *, features:
     (whose keys hold the labels) with the feature statistics ``stats`` (the network's, for a like-for-like
     row)."""
     probe = LinearProbe(features, stats)
-    xs, ys = [], {k: [] for k in (schema.LABEL_ONSET_KEY, schema.LABEL_SLIP_KEY, schema.LABEL_SLIP_SPEED_KEY)}
+    xs, ys = [], {k: [] for k in schema.ESTIMATOR_LABEL_KEYS}
     idx = np.asarray(indices, dtype=np.int64)
     with torch.no_grad():
         for start in range(0, len(idx), batch_size):

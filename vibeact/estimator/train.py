@@ -71,7 +71,7 @@ STAGES = ("pretrain", "finetune", "joint")
 DEFAULT_LR = {"pretrain": 3e-4, "finetune": 3e-5, "joint": 3e-4}
 STATE_FILE = "training_state.json"
 OPTIMIZER_FILE = "optimizer.safetensors"
-LABEL_SAMPLE_KEYS = (schema.LABEL_ONSET_KEY, schema.LABEL_SLIP_KEY, schema.LABEL_SLIP_SPEED_KEY)
+LABEL_SAMPLE_KEYS = schema.ESTIMATOR_LABEL_KEYS
 
 
 @dataclass

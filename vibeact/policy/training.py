@@ -203,15 +203,15 @@ class PeriodicEval(BaseCallback):
         return stats
 
 
-def truncate_csv(path: Path, max_timesteps: int, column: str = "timesteps") -> None:
-    """Drop the rows of a log whose ``column`` exceeds ``max_timesteps`` (atomic rewrite; no-op when none)."""
+def truncate_csv(path: Path, max_value: int, column: str = "timesteps") -> None:
+    """Drop the rows of a log whose ``column`` exceeds ``max_value`` (atomic rewrite; no-op when none)."""
     if not path.exists():
         return
     lines = path.read_text().splitlines(keepends=True)
     if not lines:
         return
     col = lines[0].rstrip("\n").split(",").index(column)
-    keep = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and int(float(ln.split(",")[col])) <= max_timesteps]
+    keep = [lines[0]] + [ln for ln in lines[1:] if ln.strip() and int(float(ln.split(",")[col])) <= max_value]
     if len(keep) == len(lines):
         return
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
