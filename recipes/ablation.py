@@ -24,7 +24,9 @@ interrupted ablation: every stage resumes from its ``last/`` folder and a finish
 seeds run as separate jobs (one ``--seeds=[k]`` each, or one output directory per job whose ``seed{k}``
 folders are gathered into one) are scored into one table by a last call with every seed and ``--resume=true``.
 ``--score_only=true`` trains nothing and scores each row over the seeds whose stages of that row have finished
-(the table names them), e.g. when a budget ran out part-way through a seed.
+(the table names them), e.g. when a budget ran out part-way through a seed. A row's score is kept in its stage's
+``scores.json`` and read back while its checkpoint, the fine-tune set, the test episodes and the scoring stride
+are unchanged, so adding a seed scores only that seed's rows.
 
 Defaults are the paper's budget (100 epochs per stage, 3e-4 / 3e-5, all frames, 3 seeds); ``--quick=true`` is a
 minute-scale smoke run whose numbers say nothing about the method; ``--budget=cpu`` gives every stage the CPU
@@ -35,6 +37,7 @@ printed with the table.
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -44,8 +47,10 @@ import draccus
 import numpy as np
 
 from vibeact import schema
+from vibeact.data.meta import atomic_write_json
 from vibeact.data.training import split_episodes
 from vibeact.errors import VibeactDataError
+from vibeact.estimator.checkpoint import CONFIG_FILE, WEIGHTS_FILE
 from vibeact.estimator.model import TactileEstimator
 from vibeact.estimator.probe import fit_probe_on_episodes
 from vibeact.estimator.train import (
@@ -66,6 +71,8 @@ from vibeact.metrics import UNDEFINED, FingerScores, fmt, summarize
 
 ROWS = ("PT", "JT", "ST IE+IH", "ST SE+SH", "ST SE+IH")
 PROBE_ROW = "probe"
+#: the scores of a stage's rows, beside its checkpoints (score_rows)
+SCORES_FILE = "scores.json"
 
 
 @dataclass
@@ -219,18 +226,48 @@ def probe_for(cfg: AblationConfig, seed: int, runs: dict[str, Path], ds, test: l
     return fit_probe_on_episodes(ds, episodes, net.stats, cfg.probe_frame_stride, seed)
 
 
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def score_key(cfg: AblationConfig, row: str, checkpoint: Path, ds, test: list[int], seed: int | None) -> str:
+    """What a row's score depends on: its checkpoint's weights and config (the probe: ST IE+IH's, with the
+    probe's stride and seed), the fine-tune set's content (``meta/vibeact.json``: its content version and
+    history), the test episodes and the scoring stride."""
+    parts = {"row": row, "weights": _sha256(checkpoint / WEIGHTS_FILE), "config": _sha256(checkpoint / CONFIG_FILE),
+             "dataset": ds.repo_id, "meta": _sha256(Path(ds.root) / "meta" / "vibeact.json"), "test": list(test),
+             "eval_frame_stride": cfg.eval_frame_stride}
+    if row == PROBE_ROW:
+        parts |= {"probe_frame_stride": cfg.probe_frame_stride, "seed": seed, "val_fraction": cfg.val_fraction}
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
 def score_rows(cfg: AblationConfig, runs: dict[str, Path], ds, test: list[int],
                seed: int | None = None, only: list[str] | None = None) -> dict[str, Evaluation]:
     """Every row's checkpoint (or the rows ``only``) scored on the fine-tune set's test episodes (with ``seed``
-    and ``cfg.probe``, the probe row too)."""
+    and ``cfg.probe``, the probe row too). A score is kept in ``scores.json`` beside its stage's checkpoint under
+    :func:`score_key` and read back while nothing it depends on has changed, so a table over more seeds, or
+    rescored after one stage is retrained, scores only what is new."""
     device = resolve_device(cfg.device)
     want = [*ROWS, PROBE_ROW] if only is None else only
-    models = {row: TactileEstimator.from_pretrained(str(runs[row])) for row in ROWS if row in want}
+    wanted = [row for row in ROWS if row in want]
     if cfg.probe and seed is not None and PROBE_ROW in want:
-        models[PROBE_ROW] = probe_for(cfg, seed, runs, ds, test)
-    return {row: evaluate_all(model.to(device), ds, test, frame_stride=cfg.eval_frame_stride,
-                              batch_size=cfg.batch_size, device=device, progress=cfg.progress)
-            for row, model in models.items()}
+        wanted.append(PROBE_ROW)
+    out: dict[str, Evaluation] = {}
+    for row in wanted:
+        ckpt = runs["ST IE+IH" if row == PROBE_ROW else row]
+        store = ckpt.parent / SCORES_FILE
+        key = score_key(cfg, row, ckpt, ds, test, seed)
+        kept = json.loads(store.read_text()) if store.is_file() else {}
+        if key in kept:
+            out[row] = Evaluation.from_json(kept[key])
+            continue
+        model = probe_for(cfg, seed, runs, ds, test) if row == PROBE_ROW else \
+            TactileEstimator.from_pretrained(str(ckpt))
+        out[row] = evaluate_all(model.to(device), ds, test, frame_stride=cfg.eval_frame_stride,
+                                batch_size=cfg.batch_size, device=device, progress=cfg.progress)
+        atomic_write_json(store, {**kept, key: out[row].to_json()})
+    return out
 
 
 def main(argv: list[str] | None = None) -> AblationResult:

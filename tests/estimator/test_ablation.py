@@ -76,7 +76,7 @@ TINY = ["--epochs=1", "--frames_per_episode=4", "--batch_size=4", "--stats_windo
 
 
 def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_nothing_finished(
-        labelled_ingested, tmp_path, load_recipe):
+        labelled_ingested, tmp_path, load_recipe, monkeypatch):
     """The probe row is a probe fitted on the ST IE+IH network's own training episodes (its report, not the
     validation or test episodes) with its statistics; ``--resume=true`` retrains no finished stage and a
     stage lost before it ran is trained again, weight for weight."""
@@ -118,11 +118,38 @@ def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_no
         got = first.rows[ablation.PROBE_ROW][0]
         assert got.labels == want.labels and got.loss == pytest.approx(want.loss)
 
+        scored: list[int] = []
+        real_evaluate = ablation.evaluate_all
+
+        def counted(model, *a, **kw):
+            scored.append(kw["frame_stride"])
+            return real_evaluate(model, *a, **kw)
+
+        monkeypatch.setattr(ablation, "evaluate_all", counted)
         stamps = {p: p.stat().st_mtime_ns for p in out.rglob(WEIGHTS_FILE)}
         again = ablation.main([*args, "--resume=true"])
         assert {p: p.stat().st_mtime_ns for p in out.rglob(WEIGHTS_FILE)} == stamps
         assert all(np.isnan(r.samples_per_s) for r in again.reports[0].values())
-        assert all(again.rows[row][0].labels == first.rows[row][0].labels for row in first.rows)
+        # nothing changed since the first call: every score is read back, none recomputed
+        assert scored == []
+        assert all(again.rows[row][0].labels == first.rows[row][0].labels
+                   and again.rows[row][0].truth == first.rows[row][0].truth for row in first.rows)
+        # JT's checkpoint replaced by PT's (same architecture): JT alone is scored again, and scores as PT
+        jt = out / "seed0" / "joint_ie_ih" / "best"
+        shutil.copytree(jt, tmp_path / "jt_best")
+        shutil.copytree(out / "seed0" / "pretrain_ie_ih" / "best", jt, dirs_exist_ok=True)
+        swapped = ablation.main([*args, "--score_only=true"])
+        assert scored == [40] and swapped.rows["JT"][0].labels == first.rows["PT"][0].labels
+        shutil.rmtree(jt)
+        shutil.copytree(tmp_path / "jt_best", jt)
+        # another scoring stride is another score for every row
+        scored.clear()
+        assert ablation.main([*args, "--score_only=true", "--eval_frame_stride=20"]).rows["PT"][0].frames > \
+            first.rows["PT"][0].frames
+        assert scored == [20] * len(first.rows)
+        scored.clear()
+        assert ablation.main([*args, "--score_only=true"]).rows["JT"][0].labels == first.rows["JT"][0].labels
+        assert scored == []
 
         state = out / "seed0" / "finetune_se_sh" / "last" / "training_state.json"
         saved = state.read_text()
@@ -183,3 +210,16 @@ def test_table_names_each_rows_seeds_when_they_differ(load_recipe):
     assert "over 2 seed(s)" in ablation.table({"PT": [ev, ev], "JT": [ev, ev]}, {"PT": [0, 1], "JT": [0, 1]})
     text = ablation.table({"PT": [ev, ev, ev], "JT": [ev, ev]}, {"PT": [0, 1, 2], "JT": [0, 1]})
     assert "over the seeds PT [0, 1, 2]; JT [0, 1]" in text
+
+
+def test_an_evaluation_read_back_from_json_equals_the_one_written():
+    import json
+
+    ev = _evaluation([(1, 2, 3)] * 4, [(4, 5, 6)] * 4)
+    ev.truth = [metrics.FingerScores(onset=(0, 1, 0), slip=(7, 0, 1), abs_err_sum=0.1 + 0.2, slipping_frames=8,
+                                     frames=9)] * 4
+    ev.frame_stride = 3
+    back = Evaluation.from_json(json.loads(json.dumps(ev.to_json())))
+    assert back == ev and back.truth[0].slip_f1 == ev.truth[0].slip_f1
+    ev.truth = None
+    assert Evaluation.from_json(json.loads(json.dumps(ev.to_json()))) == ev

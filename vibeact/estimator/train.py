@@ -417,6 +417,20 @@ class Evaluation:
         """The checkpoint-selection score vs labels (:func:`vibeact.metrics.selection_score`)."""
         return selection_score(self.labels)
 
+    def to_json(self) -> dict:
+        """A JSON-ready dict that :meth:`from_json` turns back into an equal evaluation."""
+        return asdict(self)
+
+    @staticmethod
+    def from_json(raw: dict) -> Evaluation:
+        def fingers(rows: list[dict] | None) -> list[FingerScores] | None:
+            if rows is None:
+                return None
+            return [FingerScores(**{**r, "onset": tuple(r["onset"]), "slip": tuple(r["slip"])}) for r in rows]
+
+        return Evaluation(fingers(raw["labels"]), fingers(raw["truth"]), float(raw["loss"]), int(raw["frames"]),
+                          int(raw["frame_stride"]))
+
     def table(self, title: str = "") -> str:
         what = f"{self.frames} frames" + (f", every {self.frame_stride}th frame" if self.frame_stride > 1 else "")
         text = score_table(self.labels, f"{title}vs labels ({what}; onset F1 ±1 frame; MAE over slipping frames)")
