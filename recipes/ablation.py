@@ -26,7 +26,8 @@ folders are gathered into one) are scored into one table by a last call with eve
 ``--score_only=true`` trains nothing and scores each row over the seeds whose stages of that row have finished
 (the table names them), e.g. when a budget ran out part-way through a seed. A row's score is kept in its stage's
 ``scores.json`` and read back while its checkpoint, the fine-tune set, the test episodes and the scoring stride
-are unchanged, so adding a seed scores only that seed's rows.
+are unchanged (the probe's: also its stride, seed and ``--val_fraction``), so adding a seed scores only that
+seed's rows; ``SCORE_FORMAT`` is part of the key and is bumped when the scoring code changes what it counts.
 
 Defaults are the paper's budget (100 epochs per stage, 3e-4 / 3e-5, all frames, 3 seeds); ``--quick=true`` is a
 minute-scale smoke run whose numbers say nothing about the method; ``--budget=cpu`` gives every stage the CPU
@@ -73,6 +74,9 @@ ROWS = ("PT", "JT", "ST IE+IH", "ST SE+SH", "ST SE+IH")
 PROBE_ROW = "probe"
 #: the scores of a stage's rows, beside its checkpoints (score_rows)
 SCORES_FILE = "scores.json"
+#: part of every kept score's key: bump it when what evaluate_all counts (or the probe's fit) changes, so that
+#: scores kept by older code are not read back
+SCORE_FORMAT = 1
 
 
 @dataclass
@@ -230,11 +234,27 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def read_scores(store: Path) -> dict[str, dict]:
+    """The kept scores of ``store``; a damaged file, or entries of another layout, count as none kept (they are
+    scored again and the file rewritten)."""
+    if not store.is_file():
+        return {}
+    try:
+        kept = json.loads(store.read_text())
+        for raw in kept.values():
+            Evaluation.from_json(raw)
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return {}
+    return kept
+
+
 def score_key(cfg: AblationConfig, row: str, checkpoint: Path, ds, test: list[int], seed: int | None) -> str:
     """What a row's score depends on: its checkpoint's weights and config (the probe: ST IE+IH's, with the
-    probe's stride and seed), the fine-tune set's content (``meta/vibeact.json``: its content version and
-    history), the test episodes and the scoring stride."""
-    parts = {"row": row, "weights": _sha256(checkpoint / WEIGHTS_FILE), "config": _sha256(checkpoint / CONFIG_FILE),
+    probe's stride, seed and ``val_fraction``, which choose its training episodes), the fine-tune set's content
+    (``meta/vibeact.json``: its content version and history), the test episodes, the scoring stride and
+    :data:`SCORE_FORMAT`. Batch size, device and threads are left out: they change only rounding."""
+    parts = {"format": SCORE_FORMAT, "row": row, "weights": _sha256(checkpoint / WEIGHTS_FILE),
+             "config": _sha256(checkpoint / CONFIG_FILE),
              "dataset": ds.repo_id, "meta": _sha256(Path(ds.root) / "meta" / "vibeact.json"), "test": list(test),
              "eval_frame_stride": cfg.eval_frame_stride}
     if row == PROBE_ROW:
@@ -258,7 +278,7 @@ def score_rows(cfg: AblationConfig, runs: dict[str, Path], ds, test: list[int],
         ckpt = runs["ST IE+IH" if row == PROBE_ROW else row]
         store = ckpt.parent / SCORES_FILE
         key = score_key(cfg, row, ckpt, ds, test, seed)
-        kept = json.loads(store.read_text()) if store.is_file() else {}
+        kept = read_scores(store)
         if key in kept:
             out[row] = Evaluation.from_json(kept[key])
             continue

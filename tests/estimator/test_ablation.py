@@ -79,7 +79,8 @@ def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_no
         labelled_ingested, tmp_path, load_recipe, monkeypatch):
     """The probe row is a probe fitted on the ST IE+IH network's own training episodes (its report, not the
     validation or test episodes) with its statistics; ``--resume=true`` retrains no finished stage and a
-    stage lost before it ran is trained again, weight for weight."""
+    stage lost before it ran is trained again, weight for weight; a kept score is read back until something it
+    depends on changes."""
     import json
     import shutil
 
@@ -142,6 +143,24 @@ def test_probe_row_fits_on_the_networks_training_episodes_and_resume_retrains_no
         assert scored == [40] and swapped.rows["JT"][0].labels == first.rows["PT"][0].labels
         shutil.rmtree(jt)
         shutil.copytree(tmp_path / "jt_best", jt)
+        # only the weights of ST IE+IH changed (its config is the same file): it and the probe fitted with it
+        # are scored again
+        fine_w = out / "seed0" / "finetune_ie_ih" / "best" / WEIGHTS_FILE
+        fine_bytes = fine_w.read_bytes()
+        fine_w.write_bytes(fine_bytes[:-4] + bytes(4))
+        scored.clear()
+        ablation.main([*args, "--score_only=true"])
+        assert len(scored) == 2
+        fine_w.write_bytes(fine_bytes)
+        # another probe stride: the probe alone; a damaged scores.json: its rows scored again, as before
+        scored.clear()
+        ablation.main([*args, "--score_only=true", "--probe_frame_stride=3"])
+        assert len(scored) == 1
+        store = out / "seed0" / "joint_ie_ih" / ablation.SCORES_FILE
+        store.write_text(store.read_text()[:40])
+        scored.clear()
+        assert ablation.main([*args, "--score_only=true"]).rows["JT"][0].labels == first.rows["JT"][0].labels
+        assert len(scored) == 1 and json.loads(store.read_text())
         # another scoring stride is another score for every row
         scored.clear()
         assert ablation.main([*args, "--score_only=true", "--eval_frame_stride=20"]).rows["PT"][0].frames > \
@@ -223,3 +242,7 @@ def test_an_evaluation_read_back_from_json_equals_the_one_written():
     assert back == ev and back.truth[0].slip_f1 == ev.truth[0].slip_f1
     ev.truth = None
     assert Evaluation.from_json(json.loads(json.dumps(ev.to_json()))) == ev
+    raw = ev.to_json()
+    del raw["labels"][0]["slipping_frames"]  # a layout without a field is refused, not filled with its default
+    with pytest.raises(KeyError):
+        Evaluation.from_json(raw)

@@ -50,7 +50,7 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -426,6 +426,9 @@ class Evaluation:
         def fingers(rows: list[dict] | None) -> list[FingerScores] | None:
             if rows is None:
                 return None
+            names = {f.name for f in fields(FingerScores)}
+            if any(set(r) != names for r in rows):
+                raise KeyError(f"finger scores need exactly the fields {sorted(names)}")
             return [FingerScores(**{**r, "onset": tuple(r["onset"]), "slip": tuple(r["slip"])}) for r in rows]
 
         return Evaluation(fingers(raw["labels"]), fingers(raw["truth"]), float(raw["loss"]), int(raw["frames"]),
