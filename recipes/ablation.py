@@ -255,7 +255,7 @@ def score_key(cfg: AblationConfig, row: str, checkpoint: Path, ds, test: list[in
     :data:`SCORE_FORMAT`. Batch size, device and threads are left out: they change only rounding."""
     parts = {"format": SCORE_FORMAT, "row": row, "weights": _sha256(checkpoint / WEIGHTS_FILE),
              "config": _sha256(checkpoint / CONFIG_FILE),
-             "dataset": ds.repo_id, "meta": _sha256(Path(ds.root) / "meta" / "vibeact.json"), "test": list(test),
+             "dataset": ds.repo_id, "meta": _sha256(Path(ds.root) / schema.VIBEACT_META_PATH), "test": list(test),
              "eval_frame_stride": cfg.eval_frame_stride}
     if row == PROBE_ROW:
         parts |= {"probe_frame_stride": cfg.probe_frame_stride, "seed": seed, "val_fraction": cfg.val_fraction}
